@@ -1,0 +1,113 @@
+cmake_minimum_required(VERSION 3.20)
+project(puppeteer_cpp VERSION 0.1.0 LANGUAGES CXX)
+
+# Why globs: many modules grow in parallel; each folder's sources form one library, and a test is one
+# file. CONFIGURE_DEPENDS re-globs on build so a new file never needs a CMake edit.
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(PUP_NATIVE "Compile for the build machine's CPU (-march=native)" ON)
+option(PUP_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(PUP_BUILD_TESTS "Build the Catch2 test suite" ON)
+option(PUP_BUILD_BENCH "Build the Google Benchmark targets" ON)
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+endif()
+
+find_package(OpenMP REQUIRED)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+
+add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+if(CMAKE_BUILD_TYPE STREQUAL "Release")
+  add_compile_options(-O3)
+endif()
+if(PUP_NATIVE)
+  add_compile_options(-march=native)
+endif()
+if(PUP_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+# One library per folder; a folder without sources yet is an INTERFACE target so the dependency
+# chain core <- nn <- rig <- anim <- io stays fixed while the folders fill up.
+function(pup_library name dir)
+  file(GLOB_RECURSE srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${dir}/*.cpp)
+  if(srcs)
+    add_library(${name} STATIC ${srcs})
+    target_include_directories(${name} PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+    set(${name}_SCOPE PUBLIC PARENT_SCOPE)
+  else()
+    add_library(${name} INTERFACE)
+    target_include_directories(${name} INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
+    set(${name}_SCOPE INTERFACE PARENT_SCOPE)
+  endif()
+endfunction()
+
+pup_library(pup_core core)
+target_link_libraries(pup_core ${pup_core_SCOPE} OpenMP::OpenMP_CXX)
+pup_library(pup_nn nn)
+target_link_libraries(pup_nn ${pup_nn_SCOPE} pup_core)
+pup_library(pup_rig rig)
+target_link_libraries(pup_rig ${pup_rig_SCOPE} pup_nn Eigen3::Eigen)
+pup_library(pup_anim anim)
+target_link_libraries(pup_anim ${pup_anim_SCOPE} pup_rig)
+
+# io/ is the only library that sees the file-format packages (privately: nothing leaks upward).
+find_package(nlohmann_json 3 REQUIRED)
+find_package(TinyGLTF REQUIRED)
+pup_library(pup_io io)
+if(pup_io_SCOPE STREQUAL "PUBLIC")
+  target_link_libraries(pup_io PUBLIC pup_anim PRIVATE nlohmann_json::nlohmann_json TinyGLTF::TinyGLTF)
+  target_include_directories(pup_io PRIVATE /usr/include/stb)
+else()
+  target_link_libraries(pup_io INTERFACE pup_anim)
+endif()
+
+file(GLOB _cli_srcs CONFIGURE_DEPENDS cli/*.cpp)
+add_executable(puppeteer ${_cli_srcs})
+target_link_libraries(puppeteer PRIVATE pup_io)
+
+if(PUP_BUILD_TESTS)
+  enable_testing()
+  find_package(Catch2 2 REQUIRED)
+  include(Catch)
+  add_library(pup_catch_main OBJECT tests/catch_main.cpp)
+  target_link_libraries(pup_catch_main PUBLIC Catch2::Catch2)
+  # One executable per test file: tests/<area>/<name>.cpp -> test_<area>_<name>.
+  file(GLOB_RECURSE _tests CONFIGURE_DEPENDS tests/*/*.cpp)
+  foreach(t ${_tests})
+    get_filename_component(_name ${t} NAME_WE)
+    get_filename_component(_dir ${t} DIRECTORY)
+    get_filename_component(_area ${_dir} NAME)
+    set(_target test_${_area}_${_name})
+    add_executable(${_target} ${t} $<TARGET_OBJECTS:pup_catch_main>)
+    target_include_directories(${_target} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
+    target_link_libraries(${_target} PRIVATE pup_io Catch2::Catch2)
+    target_compile_definitions(${_target} PRIVATE
+      PUP_SHARED_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../shared"
+      PUP_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+    catch_discover_tests(${_target} PROPERTIES SKIP_RETURN_CODE 4)
+  endforeach()
+endif()
+
+if(PUP_BUILD_BENCH)
+  find_package(benchmark QUIET)
+  file(GLOB _benches CONFIGURE_DEPENDS bench/*.cpp)
+  if(benchmark_FOUND AND _benches)
+    foreach(b ${_benches})
+      get_filename_component(_name ${b} NAME_WE)
+      add_executable(bench_${_name} ${b})
+      target_link_libraries(bench_${_name} PRIVATE pup_io benchmark::benchmark_main Eigen3::Eigen)
+    endforeach()
+  endif()
+endif()
