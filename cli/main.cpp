@@ -1,16 +1,47 @@
-// The `puppeteer` command. Until the rigging pipeline lands, `puppeteer demo` exercises the engine:
-// it fits a small MLP by gradient descent and prints the loss curve.
+// The `puppeteer` command: dispatches to one subcommand per file in cli/.
 #include <cstdio>
 #include <cstring>
-#include <string>
+#include <exception>
 
+#include "cli/commands.h"
 #include "core/error.h"
 
+namespace {
+
+struct Command {
+  const char* name;
+  const char* summary;
+  int (*run)(int, char**);
+};
+
+const Command kCommands[] = {
+    {"demo", "fit a small MLP with the engine (a smoke test of the build)", pup::cli::run_demo},
+};
+
+int usage(FILE* out) {
+  std::fprintf(out, "usage: puppeteer <command> [options]\n\ncommands:\n");
+  for (const Command& c : kCommands) std::fprintf(out, "  %-10s %s\n", c.name, c.summary);
+  std::fprintf(out, "\n`puppeteer <command> --help` describes a command.\n");
+  return out == stdout ? 0 : 1;
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
-  if (argc < 2 || std::strcmp(argv[1], "--help") == 0) {
-    std::printf("usage: puppeteer <command> [options]\n\ncommands:\n  demo    train a tiny MLP with the engine\n");
-    return argc < 2 ? 1 : 0;
+  if (argc < 2) return usage(stderr);
+  if (!std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h")) return usage(stdout);
+  for (const Command& c : kCommands) {
+    if (std::strcmp(argv[1], c.name) != 0) continue;
+    try {
+      return c.run(argc - 2, argv + 2);
+    } catch (const pup::Error& e) {
+      std::fprintf(stderr, "puppeteer %s: %s\n", c.name, e.what());
+      return 2;
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "puppeteer %s: internal error: %s\n", c.name, e.what());
+      return 3;
+    }
   }
-  std::fprintf(stderr, "[puppeteer] unknown command: got '%s'\n", argv[1]);
-  return 1;
+  std::fprintf(stderr, "[puppeteer] unknown command: got '%s'\n\n", argv[1]);
+  return usage(stderr);
 }

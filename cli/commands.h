@@ -1,0 +1,8 @@
+#pragma once
+// Subcommands of `puppeteer`. Each takes the arguments after its name and returns the exit code:
+// 0 ok, 1 usage, 2 bad input, 3 internal error.
+namespace pup::cli {
+
+int run_demo(int argc, char** argv);
+
+}  // namespace pup::cli
