@@ -5,6 +5,7 @@
 #include <cstring>
 #include <sstream>
 
+#include "core/allocator.h"
 #include "core/autograd.h"
 #include "core/dispatch.h"
 #include "core/strided.h"
@@ -62,13 +63,11 @@ Shape broadcast_strides(const Tensor& x, const Shape& out) {
 
 std::shared_ptr<Storage> Storage::allocate(size_t nbytes) {
   auto s = std::make_shared<Storage>();
-  size_t n = (std::max<size_t>(nbytes, 1) + 63) & ~size_t(63);
-  void* p = std::aligned_alloc(64, n);
-  PUP_CHECK(p != nullptr, "Storage::allocate", "out of memory: could not allocate ", nbytes, " bytes");
-  std::memset(p, 0, n);
-  s->data = p;
+  Block b = alloc_block(nbytes);
+  if (!b.zeroed) std::memset(b.ptr, 0, nbytes);
+  s->data = b.ptr;
   s->nbytes = nbytes;
-  s->owner = std::shared_ptr<void>(p, [](void* q) { std::free(q); });
+  s->owner = std::shared_ptr<void>(b.ptr, [b](void*) { free_block(b); });
   return s;
 }
 

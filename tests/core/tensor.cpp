@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstring>
 
+#include "core/allocator.h"
 #include "core/pup.h"
 
 using namespace pup;
@@ -92,4 +93,19 @@ TEST_CASE("core.tensor: seeded RNG is deterministic across thread counts") {
   auto v = p.to_vector<int64_t>();
   std::sort(v.begin(), v.end());
   for (int i = 0; i < 100; ++i) CHECK(v[i] == i);
+}
+
+TEST_CASE("core.tensor: large blocks are reused after release and come back zeroed") {
+  allocator_trim();
+  void* first;
+  {
+    Tensor a = ones({4 << 20}, DType::F32);  // 16 MiB
+    first = a.raw_data();
+  }
+  AllocatorStats s0 = allocator_stats();
+  CHECK(s0.cached_bytes >= (16u << 20));
+  Tensor b = zeros({4 << 20}, DType::F32);
+  CHECK(b.raw_data() == first);
+  CHECK(sum(b).item() == 0.0);  // the reused block was cleared
+  CHECK(allocator_stats().hits == s0.hits + 1);
 }
