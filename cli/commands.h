@@ -4,5 +4,6 @@
 namespace pup::cli {
 
 int run_demo(int argc, char** argv);
+int run_convert(int argc, char** argv);
 
 }  // namespace pup::cli

@@ -16,6 +16,7 @@ struct Command {
 
 const Command kCommands[] = {
     {"demo", "fit a small MLP with the engine (a smoke test of the build)", pup::cli::run_demo},
+    {"convert", "convert a PyTorch .pth checkpoint to safetensors", pup::cli::run_convert},
 };
 
 int usage(FILE* out) {
