@@ -17,6 +17,14 @@ struct Material {
   std::string name;
   std::array<float, 4> base_color{1, 1, 1, 1};
   int32_t base_color_texture = -1;  // index into Mesh::images, -1 if none
+  // glTF metallic-roughness factors (glTF defaults; OBJ/PLY/STL readers set metallic 0, since a
+  // diffuse colour rendered as metal looks black).
+  float metallic = 1.0f;
+  float roughness = 1.0f;
+  std::array<float, 3> emissive{0, 0, 0};
+  bool double_sided = false;
+  std::string alpha_mode = "OPAQUE";  // "OPAQUE", "MASK" or "BLEND" (glTF names)
+  float alpha_cutoff = 0.5f;          // used with "MASK"
 };
 
 struct Image {
@@ -37,11 +45,16 @@ struct Mesh {
   std::vector<Vec3> positions;  // [V] in the file's units and frame (node transforms baked in)
   std::vector<Tri> triangles;   // [F] indices into positions
   std::vector<Vec3> normals;    // [V] or empty
-  std::vector<Vec2> uvs;        // [V] or empty
+  std::vector<Vec2> uvs;        // [V] or empty; glTF convention (origin at the image's top left)
+  std::vector<std::array<float, 4>> colors;  // [V] RGBA vertex colours in [0, 1], or empty
+  // [V] -> vertex index in the file's own numbering when the format indexes positions apart from
+  // UVs/normals (OBJ 'v' lines; RigNet skin lines count those). Empty = identity.
+  std::vector<int32_t> file_vertex;
   std::vector<Part> parts;      // covers all triangles, or empty (= one part, no material)
   std::vector<Material> materials;
   std::vector<Image> images;
   std::string source;           // file it came from, for error messages
+  std::vector<std::string> warnings;  // what the reader approximated or dropped
 
   int64_t num_vertices() const { return int64_t(positions.size()); }
   int64_t num_triangles() const { return int64_t(triangles.size()); }

@@ -9,3 +9,12 @@ if [ ${#missing[@]} -gt 0 ]; then
   apt-get update -qq
   apt-get install -y -qq "${missing[@]}"
 fi
+
+# The Khronos glTF validator for the io tests (skipped with a message when it cannot be had).
+if command -v npm >/dev/null 2>&1; then
+  if [ ! -f build/node_modules/gltf-validator/package.json ]; then
+    mkdir -p build
+    npm install --prefix build --no-audit --no-fund --silent gltf-validator >/dev/null 2>&1 \
+      || echo "deps: could not install gltf-validator; the validator test will be skipped" >&2
+  fi
+fi
