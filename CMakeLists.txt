@@ -95,7 +95,11 @@ if(PUP_BUILD_TESTS)
     target_link_libraries(${_target} PRIVATE pup_io Catch2::Catch2)
     target_compile_definitions(${_target} PRIVATE
       PUP_SHARED_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../shared"
-      PUP_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+      PUP_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}"
+      PUP_BINARY_DIR="${CMAKE_BINARY_DIR}")
+    if(_area STREQUAL "cli")
+      add_dependencies(${_target} puppeteer)  # the cli tests run the real binary
+    endif()
     catch_discover_tests(${_target} PROPERTIES SKIP_RETURN_CODE 4)
   endforeach()
 endif()

@@ -4,6 +4,8 @@
 namespace pup::cli {
 
 int run_demo(int argc, char** argv);
+int run_rig(int argc, char** argv);
+int run_weights_doc(int argc, char** argv);
 int run_convert(int argc, char** argv);
 
 }  // namespace pup::cli

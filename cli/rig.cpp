@@ -1,0 +1,159 @@
+// `puppeteer rig <mesh> -o <out.glb>`: a skeleton and skinning weights for any mesh the readers
+// know. Without model weights it runs the geometric rigger (curve skeleton + bone heat), so it
+// works on a fresh machine with nothing downloaded.
+#include <omp.h>
+
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <string>
+
+#include "cli/commands.h"
+#include "cli/progress.h"
+#include "core/error.h"
+#include "io/gltf.h"
+#include "io/mesh_io.h"
+#include "io/rig_txt.h"
+#include "rig/bone_heat.h"
+#include "rig/geometric_skeleton.h"
+
+namespace pup::cli {
+
+namespace {
+
+const char* kUsage =
+    "usage: puppeteer rig <mesh> -o <out.glb> [options]\n"
+    "\n"
+    "Rigs a mesh (glTF/GLB, OBJ, PLY, STL): predicts a skeleton and skinning weights and writes a\n"
+    "rigged GLB that keeps the original meshes, materials and UVs.\n"
+    "\n"
+    "options:\n"
+    "  -o, --output FILE      rigged GLB to write (required; never one of the inputs)\n"
+    "  --rig-txt FILE         also write the rig as RigNet txt\n"
+    "  --joints N             target joint count (default: automatic)\n"
+    "  --detail low|medium|high  joint density when --joints is not given (default medium)\n"
+    "  --method geometric     the rigger to run (the neural models need --weights, not yet wired)\n"
+    "  --threads N            worker threads (default: all cores)\n"
+    "  --json                 print a JSON report on stdout\n"
+    "  --quiet                no progress line\n"
+    "\n"
+    "example:\n"
+    "  puppeteer rig samples/0AD_crow/0AD_crow.glb -o crow_rigged.glb --rig-txt crow_rig.txt\n"
+    "\n"
+    "exit codes: 0 ok, 1 usage, 2 bad input, 3 internal error\n";
+
+std::string json_escape(const std::string& s) {
+  std::string o;
+  for (char c : s) {
+    if (c == '"' || c == '\\') o += '\\';
+    if (static_cast<unsigned char>(c) < 0x20) continue;
+    o += c;
+  }
+  return o;
+}
+
+}  // namespace
+
+int run_rig(int argc, char** argv) {
+  std::string input, output, rig_txt, method = "geometric";
+  rig::GeometricSkeletonOptions sk_opts;
+  bool json = false, quiet = false;
+  for (int i = 0; i < argc; ++i) {
+    std::string a = argv[i];
+    auto value = [&](const char* name) -> std::string {
+      if (i + 1 >= argc) throw Error(str("[rig] ", name, " needs a value"));
+      return argv[++i];
+    };
+    if (a == "--help" || a == "-h") {
+      std::fputs(kUsage, stdout);
+      return 0;
+    } else if (a == "-o" || a == "--output") {
+      output = value("-o");
+    } else if (a == "--rig-txt") {
+      rig_txt = value("--rig-txt");
+    } else if (a == "--joints") {
+      sk_opts.joints = std::stoi(value("--joints"));
+    } else if (a == "--detail") {
+      std::string d = value("--detail");
+      if (d == "low") sk_opts.detail = rig::GeometricSkeletonOptions::Detail::Low;
+      else if (d == "medium") sk_opts.detail = rig::GeometricSkeletonOptions::Detail::Medium;
+      else if (d == "high") sk_opts.detail = rig::GeometricSkeletonOptions::Detail::High;
+      else {
+        std::fprintf(stderr, "[rig] --detail: got '%s', expected low, medium or high\n", d.c_str());
+        return 1;
+      }
+    } else if (a == "--method") {
+      method = value("--method");
+    } else if (a == "--threads") {
+      omp_set_num_threads(std::max(1, std::stoi(value("--threads"))));
+    } else if (a == "--json") {
+      json = true;
+    } else if (a == "--quiet") {
+      quiet = true;
+    } else if (!a.empty() && a[0] == '-') {
+      std::fprintf(stderr, "[rig] unknown option: got '%s'\n\n%s", a.c_str(), kUsage);
+      return 1;
+    } else if (input.empty()) {
+      input = a;
+    } else {
+      std::fprintf(stderr, "[rig] more than one input mesh: got '%s' after '%s'\n", a.c_str(), input.c_str());
+      return 1;
+    }
+  }
+  if (input.empty() || output.empty()) {
+    std::fputs(kUsage, stderr);
+    return 1;
+  }
+  if (method != "geometric") {
+    std::fprintf(stderr, "[rig] --method: got '%s'; only 'geometric' runs from the command line so far\n",
+                 method.c_str());
+    return 1;
+  }
+
+  auto t0 = std::chrono::steady_clock::now();
+  auto secs = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
+  Progress progress(!quiet && !json);
+  rig::Mesh mesh = io::read_mesh(input);
+  rig::validate(mesh);
+  double t_read = secs();
+
+  sk_opts.progress = [&](float f) { progress.update("skeleton", f); };
+  rig::Skeleton skeleton = rig::geometric_skeleton(mesh, sk_opts);
+  double t_skel = secs();
+
+  progress.update("skinning", 0);
+  rig::BoneHeatReport report;
+  rig::BoneHeatOptions heat;
+  rig::SkinWeights weights = rig::bone_heat(mesh, skeleton, heat, &report);
+  progress.update("skinning", 1);
+  double t_skin = secs();
+
+  io::GlbWriteOptions glb;
+  glb.inputs = {input};
+  io::write_glb(output, mesh, skeleton, weights, glb);
+  if (!rig_txt.empty()) {
+    io::RigTxtWriteOptions o;
+    o.inputs = {input, output};
+    io::write_rig_txt(rig_txt, skeleton, &weights, o);
+  }
+  progress.done();
+  double t_total = secs();
+
+  if (json) {
+    std::printf("{\"input\":\"%s\",\"output\":\"%s\",\"method\":\"%s\",\"vertices\":%lld,\"triangles\":%lld,"
+                "\"joints\":%d,\"warnings\":%zu,\"seconds\":{\"read\":%.3f,\"skeleton\":%.3f,\"skinning\":%.3f,"
+                "\"total\":%.3f}}\n",
+                json_escape(input).c_str(), json_escape(output).c_str(), method.c_str(),
+                (long long)mesh.num_vertices(), (long long)mesh.num_triangles(), skeleton.num_joints(),
+                report.warnings.size(), t_read, t_skel - t_read, t_skin - t_skel, t_total);
+  } else {
+    std::printf("%s: %lld vertices, %lld triangles -> %d joints (%s), wrote %s in %.2f s\n", input.c_str(),
+                (long long)mesh.num_vertices(), (long long)mesh.num_triangles(), skeleton.num_joints(),
+                method.c_str(), output.c_str(), t_total);
+    for (const std::string& w : report.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
+  }
+  return 0;
+}
+
+}  // namespace pup::cli
