@@ -14,13 +14,15 @@ namespace {
 
 int convert_usage(FILE* out) {
   std::fprintf(out,
-               "usage: puppeteer convert <in.pth> -o <out.safetensors> [--dtype f32|bf16|f16] [--key NAME]\n"
+               "usage: puppeteer convert <in.pth> -o <out.safetensors> [--dtype f32|bf16|f16] [--key NAME] [--variant V]\n"
                "\n"
                "Reads a torch.save checkpoint (zip or legacy format; nothing in it is executed) and writes\n"
                "its state dict as safetensors, atomically and never over the input.\n"
                "  -o PATH        output file (required)\n"
                "  --dtype T      storage type of floating tensors: f32 (default), bf16 or f16\n"
-               "  --key NAME     top-level entry holding the state dict (default: model; \"\" = whole file)\n");
+               "  --key NAME     top-level entry holding the state dict (default: model; \"\" = whole file)\n"
+               "  --variant V    model the weights must bind: auto (default), skeleton-joint, skeleton-bone,\n"
+               "                 magicarticulate, skin-depth1, skin-depth2, or none to skip the check\n");
   return out == stdout ? 0 : 1;
 }
 
@@ -49,6 +51,8 @@ int run_convert(int argc, char** argv) {
       }
     } else if (!std::strcmp(a, "--key") && has_value) {
       opts.key = argv[++i];
+    } else if (!std::strcmp(a, "--variant") && has_value) {
+      opts.variant = argv[++i];
     } else if (a[0] == '-' && a[1] != '\0') {
       std::fprintf(stderr, "[puppeteer convert] unknown or incomplete option: got '%s'\n", a);
       return convert_usage(stderr);
@@ -61,8 +65,9 @@ int run_convert(int argc, char** argv) {
   }
   if (in.empty() || out.empty()) return convert_usage(stderr);
   io::PthConvertResult r = io::convert_pth_to_safetensors(in, out, opts);
-  std::printf("%s (%s, sha256 %s): %zu tensors -> %s [%s]\n", in.c_str(), r.source_format.c_str(),
-              r.source_sha256.c_str(), r.tensors, out.c_str(), dtype_name(opts.float_dtype));
+  std::printf("%s (%s, sha256 %s, %s): %zu tensors -> %s [%s]\n", in.c_str(), r.source_format.c_str(),
+              r.source_sha256.c_str(), r.variant.empty() ? "not checked" : r.variant.c_str(), r.tensors,
+              out.c_str(), dtype_name(opts.float_dtype));
   return 0;
 }
 

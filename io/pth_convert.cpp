@@ -10,6 +10,7 @@
 #include "io/pth.h"
 #include "io/safetensors.h"
 #include "io/sha256.h"
+#include "io/weights.h"
 
 namespace pup::io {
 
@@ -23,6 +24,8 @@ PthConvertResult convert_pth_to_safetensors(const std::string& in, const std::st
   po.key = opts.key;
   po.verify_crc = true;
   PthCheckpoint ck = load_pth(in, po);
+  ModelCheck check;
+  if (opts.variant != "none") check = check_model_weights(ck.tensors, opts.variant, in);
 
   std::vector<std::pair<std::string, Tensor>> tensors;
   tensors.reserve(ck.order.size());
@@ -35,6 +38,7 @@ PthConvertResult convert_pth_to_safetensors(const std::string& in, const std::st
   r.tensors = tensors.size();
   r.source_sha256 = sha256_file_hex(in);
   r.source_format = ck.format;
+  r.variant = check.variant;
   std::map<std::string, std::string> meta{
       {"format", "pt"},
       {"converted_by", "puppeteer convert"},
@@ -44,6 +48,7 @@ PthConvertResult convert_pth_to_safetensors(const std::string& in, const std::st
       {"source_key", opts.key},
       {"dtype", dtype_name(opts.float_dtype)},
   };
+  meta.insert(check.metadata.begin(), check.metadata.end());
   write_safetensors(out, tensors, meta);
   return r;
 }
