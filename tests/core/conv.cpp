@@ -10,8 +10,10 @@
 #include "core/ops/conv.h"
 #include "core/pup.h"
 #include "gradcheck.h"
+#include "test_util.h"
 
 using namespace pup;
+using pup::test::max_abs_diff;
 using pup::test::rand64;
 using V = std::vector<Tensor>;
 using A3 = std::array<int64_t, 3>;
@@ -119,13 +121,6 @@ Tensor naive_conv_transpose(int nd, const Tensor& x, const Tensor& w, const Tens
   return from_vector<double>(out, out_shape(N, Cout, o, nd), x.dtype());
 }
 
-double max_abs_diff(const Tensor& a, const Tensor& b) {
-  REQUIRE(a.shape() == b.shape());
-  const auto av = a.to_vector<double>(), bv = b.to_vector<double>();
-  double m = 0;
-  for (size_t i = 0; i < av.size(); ++i) m = std::max(m, std::abs(av[i] - bv[i]));
-  return m;
-}
 
 Tensor conv_nd(int nd, const Tensor& x, const Tensor& w, const Tensor& b, const SizeArgs& s,
                const SizeArgs& p, const SizeArgs& d, int64_t g) {

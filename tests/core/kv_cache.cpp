@@ -7,18 +7,13 @@
 #include "core/kv_cache.h"
 #include "core/ops/attention.h"
 #include "core/pup.h"
+#include "test_util.h"
 
 using namespace pup;
+using pup::test::max_abs_diff;
 
 namespace {
 
-double max_abs_diff(const Tensor& a, const Tensor& b) {
-  REQUIRE(a.shape() == b.shape());
-  auto x = a.to_vector<double>(), y = b.to_vector<double>();
-  double m = 0;
-  for (size_t i = 0; i < x.size(); ++i) m = std::max(m, std::abs(x[i] - y[i]));
-  return m;
-}
 
 Tensor rnd(const Shape& s, uint64_t seed, DType t = DType::F32) {
   Generator g(seed);

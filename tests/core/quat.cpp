@@ -8,20 +8,15 @@
 #include "fixtures.h"
 #include "gradcheck.h"
 #include "io/safetensors.h"
+#include "test_util.h"
 
 using namespace pup;
+using pup::test::max_abs_diff;
 using pup::test::rand64;
 using V = std::vector<Tensor>;
 
 namespace {
 
-double max_abs_diff(const Tensor& a, const Tensor& b) {
-  REQUIRE(a.shape() == b.shape());
-  auto x = a.to_vector<double>(), y = b.to_vector<double>();
-  double m = 0;
-  for (size_t i = 0; i < x.size(); ++i) m = std::max(m, std::abs(x[i] - y[i]));
-  return m;
-}
 
 // Largest distance between corresponding rotations, blind to the q / -q double cover of each row.
 double quat_dist(const Tensor& a, const Tensor& b) {

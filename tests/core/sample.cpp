@@ -7,8 +7,10 @@
 #include "core/ops/sample.h"
 #include "core/pup.h"
 #include "gradcheck.h"
+#include "test_util.h"
 
 using namespace pup;
+using pup::test::max_abs_diff;
 using pup::test::rand64;
 using V = std::vector<Tensor>;
 
@@ -19,13 +21,6 @@ Tensor rnd(const Shape& s, uint64_t seed, double lo, double hi, DType t = DType:
   return uniform(s, lo, hi, g, t);
 }
 
-double max_abs_diff(const Tensor& a, const Tensor& b) {
-  REQUIRE(a.shape() == b.shape());
-  const auto av = a.to_vector<double>(), bv = b.to_vector<double>();
-  double m = 0;
-  for (size_t i = 0; i < av.size(); ++i) m = std::max(m, std::abs(av[i] - bv[i]));
-  return m;
-}
 
 // Folding by the period, a different route to torch's reflect-then-clip.
 double fold(double x, int64_t size, bool align) {

@@ -17,8 +17,10 @@
 #include "nn/skeleton_gpt.h"
 #include "rig/skeleton_decode.h"
 #include "rig/skeleton_tokens.h"
+#include "test_util.h"
 
 using namespace pup;
+using pup::test::max_abs_diff;
 
 namespace {
 
@@ -83,14 +85,6 @@ Tiny& tiny() {
   return *t;
 }
 
-double max_abs_diff(const Tensor& a, const Tensor& b) {
-  INFO(a.str() << " vs " << b.str());
-  REQUIRE(a.shape() == b.shape());
-  auto x = a.to_vector<double>(), y = b.to_vector<double>();
-  double m = 0;
-  for (size_t i = 0; i < x.size(); ++i) m = std::max(m, std::abs(x[i] - y[i]));
-  return m;
-}
 
 // Worst excess over the README's logit tolerance (1e-3 abs + 1e-4 rel); <= 0 passes.
 double logit_excess(const std::vector<float>& got, const std::vector<float>& want) {

@@ -10,8 +10,10 @@
 #include "fixtures.h"
 #include "io/safetensors.h"
 #include "rig/skin_postprocess.h"
+#include "test_util.h"
 
 using namespace pup;
+using pup::test::max_abs_diff;
 
 namespace {
 
@@ -37,16 +39,6 @@ rig::SkinWeights as_weights(const Tensor& t) {
   return w;
 }
 
-double max_abs_diff(const Tensor& a, const Tensor& b) {
-  REQUIRE(shape_str(a.shape()) == shape_str(b.shape()));
-  auto x = a.to_vector<double>(), y = b.to_vector<double>();
-  double m = 0;
-  for (size_t i = 0; i < x.size(); ++i) {
-    double d = std::abs(x[i] - y[i]);
-    if (!(d <= m)) m = std::isnan(d) ? std::numeric_limits<double>::infinity() : d;
-  }
-  return m;
-}
 
 #define CHECK_CLOSE(name, got, want, tol)                            \
   do {                                                               \

@@ -10,8 +10,10 @@
 #include "fixtures.h"
 #include "io/safetensors.h"
 #include "rig/skin_input.h"
+#include "test_util.h"
 
 using namespace pup;
+using pup::test::max_abs_diff;
 
 namespace {
 
@@ -28,17 +30,6 @@ std::string read_text(const std::string& path) {
 }
 
 // Max |a - b| with inf == inf counted as equal and any other non-finite mismatch as inf.
-double max_abs_diff(const Tensor& a, const Tensor& b) {
-  REQUIRE(shape_str(a.shape()) == shape_str(b.shape()));
-  auto x = a.to_vector<double>(), y = b.to_vector<double>();
-  double m = 0;
-  for (size_t i = 0; i < x.size(); ++i) {
-    if (x[i] == y[i]) continue;
-    double d = std::abs(x[i] - y[i]);
-    if (!(d <= m)) m = std::isnan(d) ? std::numeric_limits<double>::infinity() : d;
-  }
-  return m;
-}
 
 #define CHECK_CLOSE(name, got, want, tol)                            \
   do {                                                               \

@@ -12,8 +12,10 @@
 #include "nn/skinning_model.h"
 #include "rig/skin_input.h"
 #include "rig/skin_postprocess.h"
+#include "test_util.h"
 
 using namespace pup;
+using pup::test::max_abs_diff;
 
 namespace {
 
@@ -35,16 +37,6 @@ nlohmann::json read_json(const std::string& path) {
   return nlohmann::json::parse(f);
 }
 
-double max_abs_diff(const Tensor& a, const Tensor& b) {
-  REQUIRE(shape_str(a.shape()) == shape_str(b.shape()));
-  auto x = a.to_vector<double>(), y = b.to_vector<double>();
-  double m = 0;
-  for (size_t i = 0; i < x.size(); ++i) {
-    double d = std::abs(x[i] - y[i]);
-    if (!(d <= m)) m = std::isnan(d) ? std::numeric_limits<double>::infinity() : d;
-  }
-  return m;
-}
 
 #define CHECK_CLOSE(name, got, want, tol)                            \
   do {                                                               \

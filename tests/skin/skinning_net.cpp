@@ -11,8 +11,10 @@
 #include "gradcheck.h"
 #include "io/safetensors.h"
 #include "nn/skinning_net.h"
+#include "test_util.h"
 
 using namespace pup;
+using pup::test::max_abs_diff;
 using pup::test::rand64;
 using V = std::vector<Tensor>;
 
@@ -22,16 +24,6 @@ const char* kFixture = "fixtures/skinning_tiny";
 
 std::string fixture_path(const std::string& file) { return test::shared_dir() + "/" + kFixture + "/" + file; }
 
-double max_abs_diff(const Tensor& a, const Tensor& b) {
-  REQUIRE(shape_str(a.shape()) == shape_str(b.shape()));
-  auto x = a.to_vector<double>(), y = b.to_vector<double>();
-  double m = 0;
-  for (size_t i = 0; i < x.size(); ++i) {
-    double d = std::abs(x[i] - y[i]);
-    if (!(d <= m)) m = std::isnan(d) ? std::numeric_limits<double>::infinity() : d;
-  }
-  return m;
-}
 
 #define CHECK_CLOSE(name, got, want, tol)                            \
   do {                                                               \
