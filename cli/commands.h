@@ -7,5 +7,7 @@ int run_demo(int argc, char** argv);
 int run_rig(int argc, char** argv);
 int run_weights_doc(int argc, char** argv);
 int run_convert(int argc, char** argv);
+int run_skeleton(int argc, char** argv);
+int run_skin(int argc, char** argv);
 
 }  // namespace pup::cli

@@ -16,6 +16,8 @@ struct Command {
 
 const Command kCommands[] = {
     {"rig", "skeleton + skinning weights for a mesh, written as a rigged GLB", pup::cli::run_rig},
+    {"skeleton", "a skeleton for a mesh from a SkeletonGPT checkpoint", pup::cli::run_skeleton},
+    {"skin", "skinning weights for a mesh and skeleton from a skinning checkpoint", pup::cli::run_skin},
     {"demo", "fit a small MLP with the engine (a smoke test of the build)", pup::cli::run_demo},
     {"convert", "convert a PyTorch .pth checkpoint to safetensors", pup::cli::run_convert},
     {"weights-doc", "regenerate the tensor tables of weights_format.md from the models", pup::cli::run_weights_doc},

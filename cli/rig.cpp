@@ -10,6 +10,7 @@
 #include <string>
 
 #include "cli/commands.h"
+#include "cli/neural_models.h"
 #include "cli/progress.h"
 #include "core/error.h"
 #include "io/gltf.h"
@@ -17,6 +18,7 @@
 #include "io/rig_txt.h"
 #include "rig/bone_heat.h"
 #include "rig/geometric_skeleton.h"
+#include "rig/neural_rig.h"
 
 namespace pup::cli {
 
@@ -33,7 +35,13 @@ const char* kUsage =
     "  --rig-txt FILE         also write the rig as RigNet txt\n"
     "  --joints N             target joint count (default: automatic)\n"
     "  --detail low|medium|high  joint density when --joints is not given (default medium)\n"
-    "  --method geometric     the rigger to run (the neural models need --weights, not yet wired)\n"
+    "  --method neural|geometric  the rigger (default neural when weights are given)\n"
+    "  --weights DIR          directory holding a skeleton and a skinning checkpoint\n"
+    "  --weights-skeleton F   SkeletonGPT checkpoint (.pth or safetensors)\n"
+    "  --weights-skin F       skinning checkpoint (.pth or safetensors)\n"
+    "  --seed N               neural: point sampling seed (default 0)\n"
+    "  --points N             neural: input cloud size (default 8192)\n"
+    "  --resolution N         neural: watertight shell grid (default 128)\n"
     "  --threads N            worker threads (default: all cores)\n"
     "  --json                 print a JSON report on stdout\n"
     "  --quiet                no progress line\n"
@@ -56,7 +64,9 @@ std::string json_escape(const std::string& s) {
 }  // namespace
 
 int run_rig(int argc, char** argv) {
-  std::string input, output, rig_txt, method = "geometric";
+  std::string input, output, rig_txt, method, weights_dir, weights_skel, weights_skin;
+  rig::SkeletonOptions nsk;
+  rig::SkinOptions nskin;
   rig::GeometricSkeletonOptions sk_opts;
   bool json = false, quiet = false;
   for (int i = 0; i < argc; ++i) {
@@ -85,6 +95,23 @@ int run_rig(int argc, char** argv) {
       }
     } else if (a == "--method") {
       method = value("--method");
+    } else if (a == "--weights") {
+      weights_dir = value("--weights");
+    } else if (a == "--weights-skeleton") {
+      weights_skel = value("--weights-skeleton");
+    } else if (a == "--weights-skin") {
+      weights_skin = value("--weights-skin");
+    } else if (a == "--seed" || a == "--points" || a == "--resolution") {
+      int64_t v = 0;
+      try {
+        v = parse_int_option(value(a.c_str()), a.c_str());
+      } catch (const UsageError& e) {
+        std::fprintf(stderr, "[rig] %s\n", e.what());
+        return 1;
+      }
+      if (a == "--seed") nsk.seed = nskin.seed = uint64_t(v);
+      else if (a == "--points") nsk.num_points = nskin.num_points = v;
+      else nsk.resolution = nskin.resolution = v;
     } else if (a == "--threads") {
       omp_set_num_threads(std::max(1, std::stoi(value("--threads"))));
     } else if (a == "--json") {
@@ -105,9 +132,18 @@ int run_rig(int argc, char** argv) {
     std::fputs(kUsage, stderr);
     return 1;
   }
-  if (method != "geometric") {
-    std::fprintf(stderr, "[rig] --method: got '%s'; only 'geometric' runs from the command line so far\n",
-                 method.c_str());
+  const bool have_weights = !weights_dir.empty() || !weights_skel.empty() || !weights_skin.empty();
+  if (method.empty()) method = have_weights ? "neural" : "geometric";
+  if (method != "geometric" && method != "neural") {
+    std::fprintf(stderr, "[rig] --method: got '%s', expected neural or geometric\n", method.c_str());
+    return 1;
+  }
+  if (method == "neural" && weights_dir.empty() && (weights_skel.empty() || weights_skin.empty())) {
+    std::fprintf(stderr, "[rig] --method neural needs --weights DIR or both --weights-skeleton and --weights-skin\n");
+    return 1;
+  }
+  if (method == "geometric" && have_weights) {
+    std::fprintf(stderr, "[rig] --method geometric takes no weights\n");
     return 1;
   }
 
@@ -118,23 +154,48 @@ int run_rig(int argc, char** argv) {
   rig::validate(mesh);
   double t_read = secs();
 
-  sk_opts.progress = [&](float f) { progress.update("skeleton", f); };
-  rig::Skeleton skeleton = rig::geometric_skeleton(mesh, sk_opts);
-  double t_skel = secs();
-
-  progress.update("skinning", 0);
+  rig::Skeleton skeleton;
+  rig::SkinWeights weights;
   rig::BoneHeatReport report;
-  rig::BoneHeatOptions heat;
-  rig::SkinWeights weights = rig::bone_heat(mesh, skeleton, heat, &report);
-  progress.update("skinning", 1);
-  double t_skin = secs();
+  double t_skel = 0, t_skin = 0;
+  if (method == "neural") {
+    if (!weights_dir.empty()) {
+      CheckpointPaths found = find_checkpoints(weights_dir, "rig");
+      if (weights_skel.empty()) weights_skel = found.skeleton;
+      if (weights_skin.empty()) weights_skin = found.skin;
+    }
+    {
+      SkeletonModel sm = load_skeleton_model(weights_skel, "rig");
+      for (const std::string& w : sm.warnings) report.warnings.push_back(w);
+      nsk.progress = [&](const std::string& stage, float f) { progress.update("skeleton: " + stage, f); };
+      skeleton = rig::generate_skeleton(mesh, *sm.model, nsk);
+    }  // the skeleton model's memory goes before the skinning model's
+    t_skel = secs();
+    SkinModel km = load_skin_model(weights_skin, "rig");
+    for (const std::string& w : km.warnings) report.warnings.push_back(w);
+    nskin.progress = [&](const std::string& stage, float f) { progress.update("skinning: " + stage, f); };
+    weights = rig::predict_skin(mesh, skeleton, *km.model, nskin);
+    t_skin = secs();
+  } else {
+    sk_opts.progress = [&](float f) { progress.update("skeleton", f); };
+    skeleton = rig::geometric_skeleton(mesh, sk_opts);
+    t_skel = secs();
+    progress.update("skinning", 0);
+    rig::BoneHeatOptions heat;
+    weights = rig::bone_heat(mesh, skeleton, heat, &report);
+    progress.update("skinning", 1);
+    t_skin = secs();
+  }
 
   io::GlbWriteOptions glb;
   glb.inputs = {input};
+  if (!weights_skel.empty()) glb.inputs.push_back(weights_skel);
+  if (!weights_skin.empty()) glb.inputs.push_back(weights_skin);
   io::write_glb(output, mesh, skeleton, weights, glb);
   if (!rig_txt.empty()) {
     io::RigTxtWriteOptions o;
-    o.inputs = {input, output};
+    o.inputs = glb.inputs;
+    o.inputs.push_back(output);
     io::write_rig_txt(rig_txt, skeleton, &weights, o);
   }
   progress.done();
