@@ -115,3 +115,82 @@ if(PUP_BUILD_BENCH)
     endforeach()
   endif()
 endif()
+
+# ==== BEGIN puppeteer_api: embedding library, install rules and CMake package (issue 11) ====
+# The installed library is self-contained: it carries the object files of the internal libraries
+# (static by default, shared with -DBUILD_SHARED_LIBS=ON), so a consumer links one library plus
+# the runtime ones (libgomp; libtinygltf), and none of the internal targets is exported.
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+file(GLOB _api_srcs CONFIGURE_DEPENDS api/*.cpp)
+set(_api_objs)
+foreach(_lib pup_core pup_nn pup_rig pup_anim pup_io)
+  get_target_property(_type ${_lib} TYPE)
+  if(_type STREQUAL "STATIC_LIBRARY")
+    list(APPEND _api_objs $<TARGET_OBJECTS:${_lib}>)
+    if(BUILD_SHARED_LIBS)
+      set_target_properties(${_lib} PROPERTIES POSITION_INDEPENDENT_CODE ON)
+    endif()
+  endif()
+endforeach()
+add_library(puppeteer_api ${_api_srcs} ${_api_objs})
+add_library(Puppeteer::puppeteer ALIAS puppeteer_api)
+set_target_properties(puppeteer_api PROPERTIES OUTPUT_NAME puppeteer EXPORT_NAME puppeteer
+  VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
+target_include_directories(puppeteer_api PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/puppeteer>)
+target_link_libraries(puppeteer_api PRIVATE $<BUILD_INTERFACE:Eigen3::Eigen> OpenMP::OpenMP_CXX TinyGLTF::TinyGLTF)
+if(BUILD_SHARED_LIBS)
+  target_link_options(puppeteer_api PRIVATE "LINKER:--version-script=${CMAKE_CURRENT_SOURCE_DIR}/api/exports.map")
+  set_property(TARGET puppeteer_api APPEND PROPERTY LINK_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/api/exports.map)
+endif()
+
+install(TARGETS puppeteer_api EXPORT PuppeteerTargets
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
+  RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(FILES include/puppeteer/puppeteer.h include/puppeteer/puppeteer_c.h
+  DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/puppeteer)
+# The value types of puppeteer.h (std-only headers), found through include/puppeteer.
+install(FILES rig/mesh.h rig/skeleton.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/puppeteer/rig)
+install(EXPORT PuppeteerTargets NAMESPACE Puppeteer:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/Puppeteer)
+if(BUILD_SHARED_LIBS)
+  set(PUP_API_SHARED ON)
+else()
+  set(PUP_API_SHARED OFF)
+endif()
+configure_package_config_file(api/PuppeteerConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/PuppeteerConfig.cmake
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/Puppeteer)
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/PuppeteerConfigVersion.cmake
+  VERSION ${PROJECT_VERSION} COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/PuppeteerConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/PuppeteerConfigVersion.cmake
+  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/Puppeteer)
+if(BUILD_SHARED_LIBS)
+  set(PUP_PC_LIBS "")
+  set(PUP_PC_LIBS_PRIVATE "-ltinygltf -fopenmp")
+else()
+  set(PUP_PC_LIBS "-ltinygltf -fopenmp")
+  set(PUP_PC_LIBS_PRIVATE "")
+endif()
+# Relative to the .pc file, so the package stays usable after `cmake --install --prefix` elsewhere.
+file(RELATIVE_PATH PUP_PC_PREFIX /_/${CMAKE_INSTALL_LIBDIR}/pkgconfig /_)
+configure_file(api/puppeteer.pc.in ${CMAKE_CURRENT_BINARY_DIR}/puppeteer.pc @ONLY)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/puppeteer.pc DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig)
+
+if(PUP_BUILD_TESTS)
+  enable_language(C)
+  add_executable(test_api_c tests/api/c_api_test.c)
+  target_link_libraries(test_api_c PRIVATE puppeteer_api)
+  add_test(NAME cli.api_c COMMAND test_api_c ${CMAKE_CURRENT_SOURCE_DIR}/samples/0AD_crow/0AD_crow.glb
+    ${CMAKE_CURRENT_BINARY_DIR}/api_c_test)
+  if(TARGET test_api_api)
+    target_link_libraries(test_api_api PRIVATE puppeteer_api)
+  endif()
+  add_test(NAME cli.api_install COMMAND ${CMAKE_COMMAND} -DBIN=${CMAKE_CURRENT_BINARY_DIR}
+    -DSRC=${CMAKE_CURRENT_SOURCE_DIR} -DWORK=${CMAKE_CURRENT_BINARY_DIR}/api_install_test
+    -DCXX=${CMAKE_CXX_COMPILER} -P ${CMAKE_CURRENT_SOURCE_DIR}/api/install_test.cmake)
+endif()
+# ==== END puppeteer_api ====

@@ -1,5 +1,6 @@
 #include "nn/partfield.h"
 
+#include <algorithm>
 #include <cctype>
 #include <cmath>
 #include <cstdlib>
@@ -675,7 +676,18 @@ Tensor TriplaneBlock::operator()(const Tensor& x) const {
   const int64_t B = x.size(0), L = x.size(1), D = x.size(2), hd = D / heads;
   Tensor qkv = linear(norm1(x), in_proj_weight);  // [B,L,3D]
   auto part = [&](int64_t i) { return permute(reshape(narrow(qkv, 2, i * D, D), {B, L, heads, hd}), {0, 2, 1, 3}); };
-  Tensor o = attention(part(0), part(1), part(2), Tensor(), Tensor(), Tensor(), false, 1.0 / std::sqrt(double(hd)));
+  Tensor q = part(0), k = part(1), v = part(2);
+  // Queries in chunks: the attention op builds an [Lq, Lk] score block per head, which at 3072
+  // tokens is 38 MB of fresh (page-faulting) memory per head and call, 3x the cost of the
+  // arithmetic on these VMs. Blocks of ~8 MB are recycled by the heap instead. Rows are
+  // independent, so the result is the same.
+  const int64_t chunk =
+      std::max<int64_t>(1, std::min(L, std::max<int64_t>(64, (int64_t(1) << 21) / std::max<int64_t>(L, 1))));
+  std::vector<Tensor> parts;
+  for (int64_t s0 = 0; s0 < L; s0 += chunk)
+    parts.push_back(attention(narrow(q, 2, s0, std::min(chunk, L - s0)), k, v, Tensor(), Tensor(), Tensor(), false,
+                              1.0 / std::sqrt(double(hd))));
+  Tensor o = parts.size() == 1 ? parts[0] : concat(parts, 2);
   Tensor h = add(x, out_proj(reshape(permute(o, {0, 2, 1, 3}), {B, L, D})));
   return add(h, mlp3(gelu(mlp0(norm2(h)))));
 }

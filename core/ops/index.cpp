@@ -255,7 +255,7 @@ Tensor pad(const Tensor& x, const std::vector<int64_t>& pads, PadMode mode, doub
               mode == PadMode::Reflect ? ", expected each < size"
               : mode == PadMode::Circular ? ", expected each <= size"
                                           : ", expected a non-empty axis");
-    std::vector<int64_t> src(size_t(out_shape[d]));
+    std::vector<int64_t> src(static_cast<size_t>(out_shape[d]));
     for (int64_t i = 0; i < out_shape[d]; ++i) {
       int64_t s = i - l;
       if (mode == PadMode::Replicate) s = std::clamp<int64_t>(s, 0, n - 1);
@@ -549,12 +549,13 @@ Tensor order_along(const Tensor& x, int64_t dim, bool descending, int64_t k, boo
 #pragma omp parallel if (rows * n > kParallelWork && rows > 1)
     {
       std::vector<int64_t> ord(static_cast<size_t>(n));
+      const bool desc = descending;  // a copy: clang's OpenMP outlining cannot capture the parameter
 #pragma omp for schedule(static)
       for (int64_t r = 0; r < rows; ++r) {
         const T* row = p + r * n;
         std::iota(ord.begin(), ord.end(), int64_t(0));
         auto before = [&](int64_t a, int64_t b) {
-          return descending ? less_nan_last(row[b], row[a]) : less_nan_last(row[a], row[b]);
+          return desc ? less_nan_last(row[b], row[a]) : less_nan_last(row[a], row[b]);
         };
         if (!partial) {
           std::stable_sort(ord.begin(), ord.end(), before);

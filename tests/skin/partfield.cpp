@@ -526,6 +526,43 @@ TEST_CASE("skin.partfield: ResBlock, UNet and transformer block are differentiab
       {rand64({1, 3, 8}, 45), blk.in_proj_weight.detach().clone().requires_grad_()});
 }
 
+TEST_CASE("skin.partfield: transformer block equals nn.MultiheadAttention written out, chunked or not") {
+  nn::ParamRegistry reg("tt");
+  nn::TriplaneBlock blk;
+  const int64_t D = 8, H = 2, hd = 4;
+  blk.declare(reg.scope("b"), D, H, 1e-6);
+  uint64_t seed = 70;
+  fill64(blk.norm1, seed);
+  fill64(blk.norm2, seed);
+  fill64(blk.out_proj, seed);
+  fill64(blk.mlp0, seed);
+  fill64(blk.mlp3, seed);
+  blk.in_proj_weight = rand64(blk.in_proj_weight.shape(), seed++, -0.5, 0.5);
+  // in_proj rows [0, D) are Q, [D, 2D) K, [2D, 3D) V; heads are consecutive column groups of hd.
+  auto naive = [&](const Tensor& x) {
+    const int64_t B = x.size(0), L = x.size(1);
+    Tensor h = blk.norm1(x);
+    auto proj = [&](int64_t i) {
+      Tensor w = narrow(blk.in_proj_weight, 0, i * D, D);
+      return permute(reshape(matmul(h, t(w)), {B, L, H, hd}), {0, 2, 1, 3});
+    };
+    Tensor o = attention_reference(proj(0), proj(1), proj(2));
+    Tensor y = add(x, matmul(reshape(permute(o, {0, 2, 1, 3}), {B, L, D}), t(blk.out_proj.weight)));
+    return add(y, blk.mlp3(gelu(blk.mlp0(blk.norm2(y)))));
+  };
+  NoGrad ng;
+  Tensor small = rand64({2, 5, D}, 71, -1, 1, false);
+  CHECK(max_abs_diff(blk(small), naive(small)) < 1e-12);
+  // 1600 tokens: the block attends in query chunks (2^21 / 1600 = 1310 rows, then 290).
+  Tensor big = rand64({1, 1600, D}, 72, -1, 1, false);
+  CHECK(max_abs_diff(blk(big), naive(big)) < 1e-12);
+  // K and V swapped in the packing is a different function.
+  nn::TriplaneBlock swapped = blk;
+  swapped.in_proj_weight = concat({narrow(blk.in_proj_weight, 0, 0, D), narrow(blk.in_proj_weight, 0, 2 * D, D),
+                                   narrow(blk.in_proj_weight, 0, D, D)}, 0);
+  CHECK(max_abs_diff(swapped(small), naive(small)) > 1e-3);
+}
+
 TEST_CASE("skin.partfield: a small model runs every stage in f32 and f64 alike") {
   nn::PartFieldModel m(small_cfg(), "pe");
   // Random weights (the zeros from registration would make every stage trivial).

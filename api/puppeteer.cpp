@@ -1,0 +1,131 @@
+// The C++ embedding API over the readers, the geometric rigger and the GLB writer (the same path
+// as `puppeteer rig`, without printing).
+#include "puppeteer/puppeteer.h"
+
+#include "api/boundary.h"
+#include "io/gltf.h"
+#include "io/mesh_io.h"
+#include "io/rig_txt.h"
+#include "rig/bone_heat.h"
+#include "rig/geometric_skeleton.h"
+
+namespace puppeteer {
+
+using detail::guarded;
+using detail::report;
+
+namespace {
+
+void log_all(const LogFn& log, const std::vector<std::string>& messages) {
+  if (!log) return;
+  for (const std::string& m : messages) log(LogLevel::Warning, m);
+}
+
+SkinWeights skin(const Mesh& mesh, const Skeleton& skeleton, int max_influences, const ProgressFn& progress,
+                 const LogFn& log, std::vector<std::string>* warnings) {
+  PUP_CHECK(max_influences >= 0, "puppeteer::skin", "max_influences: got ", max_influences, ", expected >= 0");
+  report(progress, "skinning", 0);
+  pup::rig::BoneHeatOptions heat;
+  heat.max_influences = max_influences;
+  pup::rig::BoneHeatReport rep;
+  // Warnings are taken from the report afterwards: bone_heat may raise them inside parallel
+  // regions, where a user callback must not run.
+  SkinWeights w = pup::rig::bone_heat(mesh, skeleton, heat, &rep);
+  log_all(log, rep.warnings);
+  if (warnings) warnings->insert(warnings->end(), rep.warnings.begin(), rep.warnings.end());
+  report(progress, "skinning", 1);
+  return w;
+}
+
+}  // namespace
+
+const char* version() { return "0.1.0"; }
+
+Result<Mesh> load_mesh(const std::string& path, const LoadOptions& options) {
+  Mesh mesh;
+  Status s = guarded("puppeteer::load_mesh", [&] {
+    mesh = pup::io::read_mesh(path);
+    pup::rig::validate(mesh);
+    log_all(options.log, mesh.warnings);
+    return Status();
+  });
+  if (!s.ok()) return s;
+  return mesh;
+}
+
+Result<Rig> rig_geometric(const Mesh& mesh, const RigOptions& options) {
+  Rig rig;
+  Status s = guarded("puppeteer::rig_geometric", [&] {
+    detail::ThreadScope threads(options.threads);
+    pup::rig::validate(mesh);
+    pup::rig::GeometricSkeletonOptions sk;
+    sk.joints = options.joints;
+    sk.detail = options.detail == Detail::Low    ? pup::rig::GeometricSkeletonOptions::Detail::Low
+                : options.detail == Detail::High ? pup::rig::GeometricSkeletonOptions::Detail::High
+                                                 : pup::rig::GeometricSkeletonOptions::Detail::Medium;
+    sk.symmetry = options.symmetry;
+    // The rigger calls this from serial code only, so the cancellation exception unwinds safely.
+    sk.progress = [&](float f) { report(options.progress, "skeleton", f); };
+    report(options.progress, "skeleton", 0);
+    rig.skeleton = pup::rig::geometric_skeleton(mesh, sk);
+    if (options.log)
+      options.log(LogLevel::Info, pup::str("skeleton: ", rig.skeleton.num_joints(), " joints"));
+    rig.weights = skin(mesh, rig.skeleton, options.max_influences, options.progress, options.log, &rig.warnings);
+    return Status();
+  });
+  if (!s.ok()) return s;
+  return rig;
+}
+
+Result<SkinWeights> skin_geometric(const Mesh& mesh, const Skeleton& skeleton, const SkinOptions& options) {
+  SkinWeights w;
+  Status s = guarded("puppeteer::skin_geometric", [&] {
+    detail::ThreadScope threads(options.threads);
+    pup::rig::validate(mesh);
+    pup::rig::validate(skeleton, "puppeteer::skin_geometric");
+    w = skin(mesh, skeleton, options.max_influences, options.progress, options.log, nullptr);
+    return Status();
+  });
+  if (!s.ok()) return s;
+  return w;
+}
+
+namespace {
+
+void check_rig(const Mesh& mesh, const Rig& rig, const char* where) {
+  pup::rig::validate(rig.skeleton, where);
+  PUP_CHECK(rig.weights.num_vertices == mesh.num_vertices() && rig.weights.num_joints == rig.skeleton.num_joints(),
+            where, "weights: got [", rig.weights.num_vertices, ", ", rig.weights.num_joints, "], expected [",
+            mesh.num_vertices(), ", ", rig.skeleton.num_joints(), "]");
+  PUP_CHECK(rig.weights.w.size() == size_t(rig.weights.num_vertices) * size_t(rig.weights.num_joints), where,
+            "weights: got ", rig.weights.w.size(), " values, expected ",
+            rig.weights.num_vertices * rig.weights.num_joints);
+}
+
+}  // namespace
+
+Status write_rigged_glb(const std::string& path, const Mesh& mesh, const Rig& rig, const WriteOptions& options) {
+  return guarded("puppeteer::write_rigged_glb", [&] {
+    check_rig(mesh, rig, "puppeteer::write_rigged_glb");
+    report(options.progress, "write", 0);
+    pup::io::GlbWriteOptions glb;
+    glb.influences = options.influences;
+    glb.inputs = options.inputs;
+    pup::io::write_glb(path, mesh, rig.skeleton, rig.weights, glb);
+    report(options.progress, "write", 1);
+    return Status();
+  });
+}
+
+Status write_rig_txt(const std::string& path, const Mesh& mesh, const Rig& rig) {
+  return guarded("puppeteer::write_rig_txt", [&] {
+    check_rig(mesh, rig, "puppeteer::write_rig_txt");
+    SkinWeights by_file = pup::io::weights_by_file_vertex(mesh, rig.weights);
+    pup::io::RigTxtWriteOptions o;
+    if (!mesh.source.empty()) o.inputs = {mesh.source};
+    pup::io::write_rig_txt(path, rig.skeleton, &by_file, o);
+    return Status();
+  });
+}
+
+}  // namespace puppeteer

@@ -1,0 +1,154 @@
+/* ctest cli.api_c: drives the C API from C. Arguments: <mesh.glb> <scratch dir prefix>. Exit 0 on
+ * success; every failed check prints what it saw. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "puppeteer/puppeteer_c.h"
+
+static int failures = 0;
+
+#define EXPECT(cond)                                                        \
+  do {                                                                      \
+    if (!(cond)) {                                                          \
+      fprintf(stderr, "%s:%d: check failed: %s (last error: %s)\n", __FILE__, __LINE__, #cond, \
+              pup_last_error());                                            \
+      ++failures;                                                           \
+    }                                                                       \
+  } while (0)
+
+struct counter {
+  int calls;
+  int stop_after; /* cancel on this call; 0 = never */
+  float last;
+};
+
+static int on_progress(void* user, const char* stage, float fraction) {
+  struct counter* c = (struct counter*)user;
+  ++c->calls;
+  c->last = fraction;
+  (void)stage;
+  return !(c->stop_after > 0 && c->calls >= c->stop_after);
+}
+
+static long file_size(const char* path) {
+  FILE* f = fopen(path, "rb");
+  long n;
+  if (!f) return -1;
+  fseek(f, 0, SEEK_END);
+  n = ftell(f);
+  fclose(f);
+  return n;
+}
+
+int main(int argc, char** argv) {
+  char glb[4096], txt[4096];
+  pup_mesh* mesh = NULL;
+  pup_rig* rig = NULL;
+  pup_rig* skinned = NULL;
+  pup_rig_options o;
+  struct counter progress = {0, 0, 0.0f};
+  int32_t j, nj, roots = 0;
+  int64_t v, nv;
+  const float* w;
+
+  if (argc != 3) {
+    fprintf(stderr, "usage: test_api_c <mesh.glb> <output prefix>\n");
+    return 2;
+  }
+  snprintf(glb, sizeof glb, "%s_rigged.glb", argv[2]);
+  snprintf(txt, sizeof txt, "%s_rig.txt", argv[2]);
+  remove(glb);
+
+  EXPECT(strcmp(pup_version(), "0.1.0") == 0);
+
+  /* Errors come back as a status and a message naming the file. */
+  EXPECT(pup_mesh_load("/nonexistent/mesh.obj", &mesh) == PUP_INVALID_INPUT);
+  EXPECT(mesh == NULL);
+  EXPECT(strstr(pup_last_error(), "/nonexistent/mesh.obj") != NULL);
+  EXPECT(pup_mesh_load(NULL, &mesh) == PUP_INVALID_INPUT);
+  EXPECT(pup_rig_geometric(NULL, NULL, &rig) == PUP_INVALID_INPUT);
+
+  EXPECT(pup_mesh_load(argv[1], &mesh) == PUP_OK);
+  if (!mesh) return 1;
+  nv = pup_mesh_num_vertices(mesh);
+  EXPECT(nv == 527);
+  EXPECT(pup_mesh_num_triangles(mesh) == 542);
+  EXPECT(pup_mesh_positions(mesh) != NULL && isfinite(pup_mesh_positions(mesh)[3 * nv - 1]));
+
+  /* Cancelling from the first progress report stops the job. */
+  pup_rig_options_init(&o);
+  o.threads = 1;
+  o.progress = on_progress;
+  o.user = &progress;
+  progress.stop_after = 1;
+  EXPECT(pup_rig_geometric(mesh, &o, &rig) == PUP_CANCELLED);
+  EXPECT(rig == NULL);
+  EXPECT(progress.calls == 1);
+  EXPECT(strstr(pup_last_error(), "cancelled") != NULL);
+
+  progress.calls = 0;
+  progress.stop_after = 0;
+  o.threads = 2;
+  EXPECT(pup_rig_geometric(mesh, &o, &rig) == PUP_OK);
+  if (!rig) return 1;
+  EXPECT(progress.calls > 2);
+  EXPECT(progress.last == 1.0f);
+  nj = pup_rig_num_joints(rig);
+  EXPECT(nj > 5);
+  EXPECT(pup_rig_num_vertices(rig) == nv);
+  for (j = 0; j < nj; ++j) {
+    EXPECT(pup_rig_joint_name(rig, j) != NULL);
+    EXPECT(pup_rig_joint_parent(rig, j) < j);
+    if (pup_rig_joint_parent(rig, j) < 0) ++roots;
+  }
+  EXPECT(roots == 1);
+  EXPECT(pup_rig_joint_name(rig, nj) == NULL);
+  w = pup_rig_weights(rig);
+  EXPECT(w != NULL);
+  for (v = 0; w && v < nv; ++v) {
+    double s = 0;
+    for (j = 0; j < nj; ++j) s += w[v * nj + j];
+    if (fabs(s - 1.0) > 1e-4) {
+      EXPECT(fabs(s - 1.0) <= 1e-4);
+      break;
+    }
+  }
+
+  /* Skinning the rig's own skeleton again through the explicit-skeleton call gives the same weights. */
+  {
+    float* joints = (float*)malloc(sizeof(float) * 3 * (size_t)nj);
+    int32_t* parents = (int32_t*)malloc(sizeof(int32_t) * (size_t)nj);
+    const char** names = (const char**)malloc(sizeof(char*) * (size_t)nj);
+    for (j = 0; j < nj; ++j) {
+      EXPECT(pup_rig_joint_position(rig, j, joints + 3 * j) == PUP_OK);
+      parents[j] = pup_rig_joint_parent(rig, j);
+      names[j] = pup_rig_joint_name(rig, j);
+    }
+    EXPECT(pup_skin_geometric(mesh, nj, joints, parents, names, &o, &skinned) == PUP_OK);
+    if (skinned) EXPECT(memcmp(pup_rig_weights(skinned), w, sizeof(float) * (size_t)(nv * nj)) == 0);
+    parents[0] = 0; /* a cycle is rejected with a message */
+    EXPECT(pup_skin_geometric(mesh, nj, joints, parents, NULL, &o, &skinned) == PUP_INVALID_INPUT);
+    EXPECT(strlen(pup_last_error()) > 0);
+    EXPECT(pup_rig_joint_position(rig, nj, joints) == PUP_INVALID_INPUT);
+    free(joints);
+    free(parents);
+    free((void*)names);
+  }
+
+  EXPECT(pup_write_rigged_glb(glb, mesh, rig, 4) == PUP_OK);
+  EXPECT(file_size(glb) > 1000);
+  EXPECT(pup_write_rig_txt(txt, mesh, rig) == PUP_OK);
+  EXPECT(file_size(txt) > 100);
+  /* The writer never replaces its input. */
+  EXPECT(pup_write_rigged_glb(argv[1], mesh, rig, 4) == PUP_INVALID_INPUT);
+
+  pup_rig_free(skinned);
+  pup_rig_free(rig);
+  pup_mesh_free(mesh);
+  pup_mesh_free(NULL);
+  if (failures) fprintf(stderr, "%d check(s) failed\n", failures);
+  else printf("c api: %d joints on %lld vertices, wrote %s\n", (int)nj, (long long)nv, glb);
+  return failures ? 1 : 0;
+}
