@@ -11,32 +11,13 @@
 #include "core/ops/index.h"
 #include "core/ops/reduce.h"
 #include "core/ops/view.h"
+#include "nn/config_values.h"
 
 namespace pup::nn {
 
 namespace {
 
 constexpr const char* kCfg = "MichelangeloConfig";
-
-int64_t parse_int(const std::string& key, const std::string& v) {
-  char* end = nullptr;
-  long long r = std::strtoll(v.c_str(), &end, 10);
-  PUP_CHECK(!v.empty() && end && *end == '\0', kCfg, "'", key, "': got \"", v, "\", expected an integer");
-  return int64_t(r);
-}
-
-double parse_double(const std::string& key, const std::string& v) {
-  char* end = nullptr;
-  double r = std::strtod(v.c_str(), &end);
-  PUP_CHECK(!v.empty() && end && *end == '\0', kCfg, "'", key, "': got \"", v, "\", expected a number");
-  return r;
-}
-
-bool parse_bool(const std::string& key, const std::string& v) {
-  if (v == "true" || v == "True" || v == "1") return true;
-  if (v == "false" || v == "False" || v == "0") return false;
-  fail(kCfg, str("'", key, "': got \"", v, "\", expected true or false"));
-}
 
 // Number of consecutive "<base>.resblocks.{i}.<probe>" entries.
 int64_t count_blocks(const TensorMap& w, const std::string& base, const std::string& probe) {
@@ -99,10 +80,10 @@ MichelangeloConfig michelangelo_config_from_strings(const std::map<std::string, 
     if (it != kv.end()) apply(it->first, it->second);
   };
   auto i64 = [&](const char* key, int64_t& dst) {
-    get(key, [&](const std::string& k, const std::string& v) { dst = parse_int(k, v); });
+    get(key, [&](const std::string& k, const std::string& v) { dst = config_int(kCfg, k, v); });
   };
   auto flag = [&](const char* key, bool& dst) {
-    get(key, [&](const std::string& k, const std::string& v) { dst = parse_bool(k, v); });
+    get(key, [&](const std::string& k, const std::string& v) { dst = config_bool(kCfg, k, v); });
   };
   i64("num_latents", c.num_latents);
   i64("embed_dim", c.embed_dim);
@@ -117,7 +98,7 @@ MichelangeloConfig michelangelo_config_from_strings(const std::map<std::string, 
   flag("qkv_bias", c.qkv_bias);
   i64("projection_dim", c.projection_dim);
   i64("mlp_ratio", c.mlp_ratio);
-  get("layernorm_eps", [&](const std::string& k, const std::string& v) { c.layernorm_eps = parse_double(k, v); });
+  get("layernorm_eps", [&](const std::string& k, const std::string& v) { c.layernorm_eps = config_double(kCfg, k, v); });
   c.validate();
   return c;
 }

@@ -18,32 +18,13 @@
 #include "core/ops/reduce.h"
 #include "core/ops/sample.h"
 #include "core/ops/view.h"
+#include "nn/config_values.h"
 
 namespace pup::nn {
 
 namespace {
 
 constexpr const char* kCfg = "PartFieldConfig";
-
-int64_t parse_int(const std::string& key, const std::string& v) {
-  char* end = nullptr;
-  long long r = std::strtoll(v.c_str(), &end, 10);
-  PUP_CHECK(!v.empty() && end && *end == '\0', kCfg, "'", key, "': got \"", v, "\", expected an integer");
-  return int64_t(r);
-}
-
-double parse_double(const std::string& key, const std::string& v) {
-  char* end = nullptr;
-  double r = std::strtod(v.c_str(), &end);
-  PUP_CHECK(!v.empty() && end && *end == '\0', kCfg, "'", key, "': got \"", v, "\", expected a number");
-  return r;
-}
-
-bool parse_bool(const std::string& key, const std::string& v) {
-  if (v == "true" || v == "True" || v == "1") return true;
-  if (v == "false" || v == "False" || v == "0") return false;
-  fail(kCfg, str("'", key, "': got \"", v, "\", expected true or false"));
-}
 
 // Every integer of a JSON-ish list such as "[[64,1,8],[8,2,4]]", in order.
 std::vector<int64_t> parse_int_list(const std::string& key, const std::string& v) {
@@ -54,7 +35,7 @@ std::vector<int64_t> parse_int_list(const std::string& key, const std::string& v
     if (std::isdigit(static_cast<unsigned char>(c)) || c == '-') {
       size_t j = i + 1;
       while (j < v.size() && std::isdigit(static_cast<unsigned char>(v[j]))) ++j;
-      r.push_back(parse_int(key, v.substr(i, j - i)));
+      r.push_back(config_int(kCfg, key, v.substr(i, j - i)));
       i = j;
     } else {
       PUP_CHECK(c == '[' || c == ']' || c == ',' || c == ' ' || c == '(' || c == ')', kCfg, "'", key,
@@ -153,14 +134,14 @@ PartFieldConfig partfield_config_from_strings(const std::map<std::string, std::s
     if (it != kv.end()) apply(it->first, it->second);
   };
   auto i64 = [&](const char* key, int64_t& dst) {
-    get(key, [&](const std::string& k, const std::string& v) { dst = parse_int(k, v); });
+    get(key, [&](const std::string& k, const std::string& v) { dst = config_int(kCfg, k, v); });
   };
   auto f64 = [&](const char* key, double& dst) {
-    get(key, [&](const std::string& k, const std::string& v) { dst = parse_double(k, v); });
+    get(key, [&](const std::string& k, const std::string& v) { dst = config_double(kCfg, k, v); });
   };
   auto must = [&](const char* key, bool want) {
     get(key, [&](const std::string& k, const std::string& v) {
-      PUP_CHECK(parse_bool(k, v) == want, kCfg, "'", k, "': got ", v, ", expected ", want ? "true" : "false",
+      PUP_CHECK(config_bool(kCfg, k, v) == want, kCfg, "'", k, "': got ", v, ", expected ", want ? "true" : "false",
                 " (the only variant the reference's skinning path builds)");
     });
   };
@@ -173,7 +154,7 @@ PartFieldConfig partfield_config_from_strings(const std::map<std::string, std::s
   });
   get("pvcnn_layer0_voxel_res", [&](const std::string& k, const std::string& v) {
     PUP_CHECK(!c.pvcnn_blocks.empty(), kCfg, "'", k, "' given without pvcnn blocks");
-    c.pvcnn_blocks[0].voxel_resolution = parse_int(k, v);
+    c.pvcnn_blocks[0].voxel_resolution = config_int(kCfg, k, v);
   });
   i64("pvcnn_in_channels", c.pvcnn_in_channels);
   i64("z_triplane_channels", c.z_triplane_channels);
@@ -183,7 +164,7 @@ PartFieldConfig partfield_config_from_strings(const std::map<std::string, std::s
   i64("unet.start_hidden_channels", c.unet_start_channels);
   must("unet.rolled", true);
   must("unet.use_3d_aware", true);
-  get("triplane_channels_low", [&](const std::string& k, const std::string& v) { c.tt_input_dim = 2 * parse_int(k, v); });
+  get("triplane_channels_low", [&](const std::string& k, const std::string& v) { c.tt_input_dim = 2 * config_int(kCfg, k, v); });
   i64("triplane_transformer.input_dim", c.tt_input_dim);
   i64("triplane_channels_high", c.triplane_dim);
   i64("triplane_transformer.triplane_dim", c.triplane_dim);
@@ -192,7 +173,7 @@ PartFieldConfig partfield_config_from_strings(const std::map<std::string, std::s
   i64("triplane_transformer.transformer_heads", c.transformer_heads);
   i64("triplane_transformer.triplane_low_res", c.triplane_low_res);
   get("triplane_transformer.triplane_high_res", [&](const std::string& k, const std::string& v) {
-    int64_t hr = parse_int(k, v);
+    int64_t hr = config_int(kCfg, k, v);
     PUP_CHECK(hr == c.z_triplane_resolution, kCfg, "'", k, "': got ", hr, ", expected z_triplane_resolution = ",
               c.z_triplane_resolution, " (the transformer returns planes at the UNet's resolution)");
   });

@@ -14,6 +14,7 @@
 #include "core/ops/linalg.h"
 #include "core/ops/nn.h"
 #include "core/ops/view.h"
+#include "nn/config_values.h"
 
 namespace pup::nn {
 
@@ -21,26 +22,6 @@ namespace {
 
 constexpr const char* kCfg = "SkeletonDecoderConfig";
 constexpr const char* kDecoder = "transformer.model.decoder";
-
-int64_t parse_int(const std::string& key, const std::string& v) {
-  char* end = nullptr;
-  long long r = std::strtoll(v.c_str(), &end, 10);
-  PUP_CHECK(!v.empty() && end && *end == '\0', kCfg, "'", key, "': got \"", v, "\", expected an integer");
-  return int64_t(r);
-}
-
-double parse_double(const std::string& key, const std::string& v) {
-  char* end = nullptr;
-  double r = std::strtod(v.c_str(), &end);
-  PUP_CHECK(!v.empty() && end && *end == '\0', kCfg, "'", key, "': got \"", v, "\", expected a number");
-  return r;
-}
-
-bool parse_bool(const std::string& key, const std::string& v) {
-  if (v == "true" || v == "True" || v == "1") return true;
-  if (v == "false" || v == "False" || v == "0") return false;
-  fail(kCfg, str("'", key, "': got \"", v, "\", expected true or false"));
-}
 
 const Tensor& need(const TensorMap& w, const std::string& name, int64_t rank) {
   auto it = w.find(name);
@@ -146,7 +127,7 @@ SkeletonDecoderConfig SkeletonDecoderConfig::from_strings(const std::map<std::st
     return it == kv.end() ? nullptr : &it->second;
   };
   auto i64 = [&](const char* key, int64_t& dst) {
-    if (const std::string* v = get(key)) dst = parse_int(key, *v);
+    if (const std::string* v = get(key)) dst = config_int(kCfg, key, *v);
   };
   i64("hidden_size", c.hidden_size);
   i64("num_attention_heads", c.num_heads);
@@ -156,25 +137,25 @@ SkeletonDecoderConfig SkeletonDecoderConfig::from_strings(const std::map<std::st
   i64("cond_length", c.cond_length);
   i64("cond_dim", c.cond_dim);
   if (const std::string* v = get("joint_token")) {
-    bool joint = parse_bool("joint_token", *v);
+    bool joint = config_bool(kCfg, "joint_token", *v);
     c.tokens_per_group = joint ? 4 : 6;
     c.max_groups = joint ? 101 : 100;
   }
   i64("bone_per_token", c.tokens_per_group);
   // The reference CLI's n_max_bones counts bones; the joint-token model adds one joint to it.
   if (const std::string* v = get("n_max_bones"))
-    c.max_groups = parse_int("n_max_bones", *v) + (c.tokens_per_group == 4 ? 1 : 0);
+    c.max_groups = config_int(kCfg, "n_max_bones", *v) + (c.tokens_per_group == 4 ? 1 : 0);
   i64("n_max_joints", c.max_groups);
   i64("max_groups", c.max_groups);
-  if (const std::string* v = get("seq_shuffle")) c.indicators = parse_bool("seq_shuffle", *v);
-  if (const std::string* v = get("layer_norm_eps")) c.layer_norm_eps = parse_double("layer_norm_eps", *v);
+  if (const std::string* v = get("seq_shuffle")) c.indicators = config_bool(kCfg, "seq_shuffle", *v);
+  if (const std::string* v = get("layer_norm_eps")) c.layer_norm_eps = config_double(kCfg, "layer_norm_eps", *v);
   c.validate();
   if (const std::string* v = get("vocab_size")) {
-    int64_t vs = parse_int("vocab_size", *v);
+    int64_t vs = config_int(kCfg, "vocab_size", *v);
     PUP_CHECK(vs == c.vocab_size(), kCfg, "vocab_size: got ", vs, ", expected n_discrete_size + 3 = ", c.vocab_size());
   }
   if (const std::string* v = get("max_position_embeddings")) {
-    int64_t mp = parse_int("max_position_embeddings", *v);
+    int64_t mp = config_int(kCfg, "max_position_embeddings", *v);
     PUP_CHECK(mp == c.max_length(), kCfg, "max_position_embeddings: got ", mp,
               ", expected max_groups * tokens_per_group + 2 + cond_length = ", c.max_length());
   }

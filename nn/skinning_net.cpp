@@ -12,6 +12,7 @@
 #include "core/ops/nn.h"
 #include "core/ops/reduce.h"
 #include "core/ops/view.h"
+#include "nn/config_values.h"
 
 namespace pup::nn {
 
@@ -44,25 +45,6 @@ const Tensor& need(const TensorMap& w, const std::string& name, int64_t rank) {
   PUP_CHECK(it->second.dim() == rank, "skinning_config_from_weights", "'", name, "' rank: got ",
             it->second.str(), ", expected ", rank, " axes");
   return it->second;
-}
-
-int64_t parse_int(const std::string& key, const std::string& v) {
-  size_t pos = 0;
-  long long x = 0;
-  try {
-    x = std::stoll(v, &pos);
-  } catch (const std::exception&) {
-    pos = 0;
-  }
-  PUP_CHECK(pos == v.size() && pos > 0, "skinning_config_from_strings", "'", key, "': got '", v,
-            "', expected an integer");
-  return int64_t(x);
-}
-
-bool parse_bool(const std::string& key, const std::string& v) {
-  if (v == "true" || v == "True" || v == "1") return true;
-  if (v == "false" || v == "False" || v == "0") return false;
-  fail("skinning_config_from_strings", str("'", key, "': got '", v, "', expected true or false"));
 }
 
 // 'b n (h d) -> b h n d'
@@ -100,7 +82,7 @@ SkinningConfig skinning_config_from_strings(const std::map<std::string, std::str
   SkinningConfig c = base;
   auto get = [&](const char* k, int64_t* dst) {
     auto it = kv.find(k);
-    if (it != kv.end()) *dst = parse_int(k, it->second);
+    if (it != kv.end()) *dst = config_int("skinning_config_from_strings", k, it->second);
   };
   get("dim", &c.dim);
   get("heads", &c.heads);
@@ -114,7 +96,7 @@ SkinningConfig skinning_config_from_strings(const std::map<std::string, std::str
   get("proj_in_features", &c.part_feature_dim);
   c.rel_pos_dim = c.dim / 4;
   get("rel_pos_embedding_dim", &c.rel_pos_dim);
-  if (auto it = kv.find("use_TAJA"); it != kv.end()) c.use_taja = parse_bool("use_TAJA", it->second);
+  if (auto it = kv.find("use_TAJA"); it != kv.end()) c.use_taja = config_bool("skinning_config_from_strings", "use_TAJA", it->second);
   c.validate();
   return c;
 }

@@ -460,7 +460,7 @@ TEST_CASE("skin.net: mismatched inputs and checkpoints give clear errors") {
   nn::SkinningConfig bad = c;
   bad.point_embed_hidden = 10;
   CHECK_THROWS_WITH(bad.validate(), Catch::Contains("point_embed_hidden: got 10"));
-  CHECK_THROWS_WITH(nn::skinning_config_from_strings({{"depth", "two"}}), Catch::Contains("'depth': got 'two'"));
+  CHECK_THROWS_WITH(nn::skinning_config_from_strings({{"depth", "two"}}), Catch::Contains("'depth': got \"two\""));
   // A checkpoint of a different width names every wrong tensor.
   nn::ParamRegistry other;
   nn::SkinningNet wide;
