@@ -26,3 +26,11 @@ inline double max_abs_diff(const Tensor& a, const Tensor& b) {
 }
 
 }  // namespace pup::test
+
+// CHECK_CLOSE(name, got, want, tol): max |got - want| <= tol, reporting the difference found.
+#define CHECK_CLOSE(name, got, want, tol)                                          \
+  do {                                                                             \
+    double _d = ::pup::test::max_abs_diff((got), (want));                          \
+    INFO(name << ": max |diff| " << _d << " (tol " << (tol) << ")");               \
+    CHECK(_d <= (tol));                                                            \
+  } while (0)

@@ -27,12 +27,6 @@ const char* kFixture = "fixtures/michelangelo_tiny";
 std::string fixture_path(const std::string& file) { return test::shared_dir() + "/" + kFixture + "/" + file; }
 
 
-#define CHECK_CLOSE(name, got, want, tol)                 \
-  do {                                                    \
-    double _d = max_abs_diff((got), (want));              \
-    INFO(name << ": max |diff| " << _d << " (tol " << (tol) << ")"); \
-    CHECK(_d <= (tol));                                   \
-  } while (0)
 
 nlohmann::json read_json(const std::string& path) {
   std::ifstream f(path);

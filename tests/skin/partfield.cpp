@@ -12,6 +12,7 @@
 #include "gradcheck.h"
 #include "io/safetensors.h"
 #include "nn/partfield.h"
+#include "test_util.h"
 
 using namespace pup;
 using pup::test::rand64;
@@ -35,12 +36,6 @@ double max_abs_diff(const Tensor& a, const Tensor& b) {
   return m;
 }
 
-#define CHECK_CLOSE(name, got, want, tol)                              \
-  do {                                                                 \
-    double _d = max_abs_diff((got), (want));                           \
-    INFO(name << ": max |diff| " << _d << " (tol " << (tol) << ")");   \
-    CHECK(_d <= (tol));                                                \
-  } while (0)
 
 nlohmann::json read_json(const std::string& path) {
   std::ifstream f(path);

@@ -40,12 +40,6 @@ rig::SkinWeights as_weights(const Tensor& t) {
 }
 
 
-#define CHECK_CLOSE(name, got, want, tol)                            \
-  do {                                                               \
-    double _d = max_abs_diff((got), (want));                         \
-    INFO(name << ": max |diff| " << _d << " (tol " << (tol) << ")"); \
-    CHECK(_d <= (tol));                                              \
-  } while (0)
 
 // A RigNet skin txt split into its non-skin lines and per-vertex (joint, weight) lists.
 struct SkinTxt {

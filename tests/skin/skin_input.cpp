@@ -31,12 +31,6 @@ std::string read_text(const std::string& path) {
 
 // Max |a - b| with inf == inf counted as equal and any other non-finite mismatch as inf.
 
-#define CHECK_CLOSE(name, got, want, tol)                            \
-  do {                                                               \
-    double _d = max_abs_diff((got), (want));                         \
-    INFO(name << ": max |diff| " << _d << " (tol " << (tol) << ")"); \
-    CHECK(_d <= (tol));                                              \
-  } while (0)
 
 std::vector<rig::Vec3d> rows3(const Tensor& t) {
   auto v = t.to_vector<double>();

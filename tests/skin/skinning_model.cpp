@@ -38,12 +38,6 @@ nlohmann::json read_json(const std::string& path) {
 }
 
 
-#define CHECK_CLOSE(name, got, want, tol)                            \
-  do {                                                               \
-    double _d = max_abs_diff((got), (want));                         \
-    INFO(name << ": max |diff| " << _d << " (tol " << (tol) << ")"); \
-    CHECK(_d <= (tol));                                              \
-  } while (0)
 
 // JSON leaves as the config readers take them: nested keys joined by dots, lists as JSON text.
 void flatten(const nlohmann::json& j, const std::string& prefix, std::map<std::string, std::string>& kv) {
