@@ -191,6 +191,7 @@ if(PUP_BUILD_TESTS)
   endif()
   add_test(NAME cli.api_install COMMAND ${CMAKE_COMMAND} -DBIN=${CMAKE_CURRENT_BINARY_DIR}
     -DSRC=${CMAKE_CURRENT_SOURCE_DIR} -DWORK=${CMAKE_CURRENT_BINARY_DIR}/api_install_test
-    -DCXX=${CMAKE_CXX_COMPILER} -P ${CMAKE_CURRENT_SOURCE_DIR}/api/install_test.cmake)
+    -DCXX=${CMAKE_CXX_COMPILER} "-DLINK_FLAGS=$<$<BOOL:${PUP_SANITIZE}>:-fsanitize=address,undefined>"
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/api/install_test.cmake)
 endif()
 # ==== END puppeteer_api ====

@@ -18,7 +18,8 @@ endfunction()
 
 step("install" "${CMAKE_COMMAND}" --install "${BIN}" --prefix "${WORK}/prefix")
 step("configure consumer" "${CMAKE_COMMAND}" -S "${SRC}/tests/api/consumer" -B "${WORK}/build"
-     -DCMAKE_BUILD_TYPE=Release "-DCMAKE_PREFIX_PATH=${WORK}/prefix" "-DCMAKE_CXX_COMPILER=${CXX}")
+     -DCMAKE_BUILD_TYPE=Release "-DCMAKE_PREFIX_PATH=${WORK}/prefix" "-DCMAKE_CXX_COMPILER=${CXX}"
+     "-DCMAKE_EXE_LINKER_FLAGS=${LINK_FLAGS}")
 step("build consumer" "${CMAKE_COMMAND}" --build "${WORK}/build")
 step("run consumer" "${WORK}/build/consumer" "${SRC}/samples/0AD_crow/0AD_crow.glb" "${WORK}/crow_rigged.glb")
 message(STATUS "${step_output}")
@@ -39,8 +40,10 @@ if(PKG_CONFIG_EXE)
   step("pkg-config" "${PKG_CONFIG_EXE}" --cflags --libs puppeteer)
   string(STRIP "${step_output}" flags)
   separate_arguments(flags UNIX_COMMAND "${flags}")
+  # LINK_FLAGS: the sanitizer runtime when the library was built with PUP_SANITIZE.
+  separate_arguments(extra UNIX_COMMAND "${LINK_FLAGS}")
   step("pkg-config build" "${CXX}" -std=c++20 "${SRC}/tests/api/consumer/main.cc" -o "${WORK}/consumer_pc" ${flags}
-       "-Wl,-rpath,${WORK}/prefix/lib")
+       ${extra} "-Wl,-rpath,${WORK}/prefix/lib")
   step("run pkg-config consumer" "${WORK}/consumer_pc" "${SRC}/samples/0AD_crow/0AD_crow.glb" "${WORK}/crow_pc.glb")
   file(SIZE "${WORK}/crow_pc.glb" size_pc)
   if(NOT size_pc EQUAL size)
