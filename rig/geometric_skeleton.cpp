@@ -456,7 +456,15 @@ GeometricSkeletonResult geometric_skeleton_full(const Mesh& mesh, const Geometri
       }
     }
   };
-  grow(materialize(g, root_spot), -1, false, 0);
+  // Splitting an edge adds a node (and an edge starting at it): it belongs to the edge's part, and
+  // comp must cover it before spots_of() looks at the graph again.
+  auto place = [&](const GraphSpot& sp) {
+    int32_t c = sp.node >= 0 ? comp[size_t(sp.node)] : comp[size_t(g.edges[size_t(sp.edge)].a)];
+    int32_t n = materialize(g, sp);
+    comp.resize(g.nodes.size(), c);
+    return n;
+  };
+  grow(place(root_spot), -1, false, 0);
   // Other parts, largest first, each rooted at its spot nearest the tree so far.
   std::vector<int32_t> others;
   for (int32_t c = 0; c < ncomp; ++c)
@@ -478,7 +486,7 @@ GeometricSkeletonResult geometric_skeleton_full(const Mesh& mesh, const Geometri
         }
       }
     });
-    grow(materialize(g, spot), attach, true, part_id++);
+    grow(place(spot), attach, true, part_id++);
   }
   res.parts = part_id;
   for (size_t t = 0; t < tree.size(); ++t)

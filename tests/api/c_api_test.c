@@ -129,7 +129,11 @@ int main(int argc, char** argv) {
     EXPECT(pup_skin_geometric(mesh, nj, joints, parents, names, &o, &skinned) == PUP_OK);
     if (skinned) EXPECT(memcmp(pup_rig_weights(skinned), w, sizeof(float) * (size_t)(nv * nj)) == 0);
     parents[0] = 0; /* a cycle is rejected with a message */
-    EXPECT(pup_skin_geometric(mesh, nj, joints, parents, NULL, &o, &skinned) == PUP_INVALID_INPUT);
+    {
+      pup_rig* rejected = NULL; /* its own handle: a failed call must not cost us `skinned` */
+      EXPECT(pup_skin_geometric(mesh, nj, joints, parents, NULL, &o, &rejected) == PUP_INVALID_INPUT);
+      EXPECT(rejected == NULL);
+    }
     EXPECT(strlen(pup_last_error()) > 0);
     EXPECT(pup_rig_joint_position(rig, nj, joints) == PUP_INVALID_INPUT);
     free(joints);
