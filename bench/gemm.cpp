@@ -13,7 +13,6 @@
 #include <Eigen/Dense>
 #include <cstdint>
 #include <cstdlib>
-#include <memory>
 #include <string>
 #include <vector>
 
@@ -149,10 +148,12 @@ void bm_eigen(benchmark::State& st, Case cs) {
 }
 
 // Read bandwidth roofline for the GEMV cases: a vectorisable sum over 256 MB, split over the same
-// OpenMP threads.
+// OpenMP threads. Each thread walks 8 streams at once, as the GEMV walks 8 weight rows: one
+// sequential stream per core does not reach the DRAM bandwidth on this machine.
 void bm_read_bw(benchmark::State& st) {
+  constexpr int kStreams = 8;
   const size_t n = kColdBytes / sizeof(float);
-  std::unique_ptr<float[]> buf(new float[n]);
+  Buf buf(n);
 #pragma omp parallel for schedule(static)
   for (size_t i = 0; i < n; ++i) buf[i] = 1.f;
   float sink = 0.f;
@@ -160,18 +161,22 @@ void bm_read_bw(benchmark::State& st) {
     float total = 0.f;
 #pragma omp parallel reduction(+ : total)
     {
-      // 64 independent lanes (4 zmm) per thread, reduced once at the end, so the loop is bound by
-      // the loads and not by an add chain.
-      float s[64] = {};
-#pragma omp for schedule(static)
-      for (size_t i = 0; i < n; i += 64)
-        for (int l = 0; l < 64; ++l) s[l] += buf[i + size_t(l)];
-      for (int l = 0; l < 64; ++l) total += s[l];
+      const size_t nt = size_t(omp_get_num_threads()), t = size_t(omp_get_thread_num());
+      const size_t len = n / nt / kStreams / 16 * 16;  // floats per stream
+      const float* base = buf.data() + t * len * kStreams;
+      float s[kStreams][16] = {};
+      for (size_t i = 0; i < len; i += 16)
+        for (int q = 0; q < kStreams; ++q)
+          for (int l = 0; l < 16; ++l) s[q][l] += base[size_t(q) * len + i + size_t(l)];
+      for (int q = 0; q < kStreams; ++q)
+        for (int l = 0; l < 16; ++l) total += s[q][l];
     }
     sink += total;
     benchmark::DoNotOptimize(sink);
   }
-  st.counters["bytes/s"] = benchmark::Counter(double(kColdBytes), benchmark::Counter::kIsIterationInvariantRate);
+  st.counters["bytes/s"] = benchmark::Counter(double(n / size_t(omp_get_max_threads()) / kStreams / 16 * 16) *
+                                                  kStreams * omp_get_max_threads() * sizeof(float),
+                                              benchmark::Counter::kIsIterationInvariantRate);
   st.counters["threads"] = omp_get_max_threads();
 }
 

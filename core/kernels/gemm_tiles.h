@@ -16,6 +16,7 @@
 
 #define PUP_UNROLL _Pragma("GCC unroll 64")
 
+
 namespace pup::kernels::detail {
 namespace {
 
@@ -106,6 +107,10 @@ void pack_b(bool tb, const float* __restrict b, int64_t ldb, int64_t kc, int w, 
   }
 }
 
+// Software prefetch distance (floats) along each streamed row: the hardware prefetcher ramps up
+// too slowly on 8 fresh DRAM streams per block.
+constexpr int64_t kDotPrefetch = 256;
+
 // dot(a_i, b_j) for an M x JB block; JB rows of b stream once while the M rows of a stay in cache.
 template <class V, int M, int JB>
 inline void dot_block(int64_t k, const float* __restrict a, int64_t lda, const float* __restrict b,
@@ -117,6 +122,9 @@ inline void dot_block(int64_t k, const float* __restrict a, int64_t lda, const f
   int64_t p = 0;
   for (; p + W <= k; p += W) {
     R bv[JB];
+    if constexpr (W >= 8) {  // one prefetch per cache line at most
+      PUP_UNROLL for (int j = 0; j < JB; ++j) __builtin_prefetch(b + j * ldb + p + kDotPrefetch);
+    }
     PUP_UNROLL for (int j = 0; j < JB; ++j) bv[j] = V::loadu(b + j * ldb + p);
     PUP_UNROLL for (int i = 0; i < M; ++i) {
       R av = V::loadu(a + i * lda + p);
