@@ -9,7 +9,7 @@
 //              sorted and the adjacency is built one way only), the vertex itself excluded
 //   -> zero weights < threshold * row max (0.35 generate, filter_thre 0.15 / 0.35 eval)
 //   -> divide by the row sum (+1e-10 in eval, nothing in generate)
-//   -> RigNet txt: the input's joints/root/hier lines, then 'skin' lines (%.6f, weights > 1e-5
+//   -> RigNet txt: the input's joints, root and hier lines, then 'skin' lines (%.6f, weights > 1e-5
 //      after one more renormalisation)
 //
 // Arithmetic is float32 like the reference's numpy arrays; the threshold factor is the float32
@@ -90,7 +90,7 @@ SkinPostResult postprocess_skin(const Tensor& weights, const Tensor& query_xyz, 
                                 const Tensor& valid, const std::vector<std::array<int64_t, 2>>& edges,
                                 const SkinPostOptions& options = {});
 
-// save_skin_weights_to_rig: `rig_text` is the input rig file; its joints/root/hier lines are
+// save_skin_weights_to_rig: `rig_text` is the input rig file; its joints, root and hier lines are
 // copied verbatim (blank lines dropped, a missing final newline added), then one 'skin' line per
 // row of w (columns in the order of the rig's 'joints' lines).
 std::string format_skin_txt(const std::string& rig_text, const SkinWeights& w);
