@@ -198,8 +198,9 @@ void sgemm_small_m(const SgemmKernels& K, bool ta, bool tb, int64_t m, int64_t n
     }
     return;
   }
-  // Enough strips for both threads even when n is short; 16 keeps every strip vector-aligned.
-  const int64_t nch = std::max(ceil_div(n, K.strip_n), std::min<int64_t>(8, ceil_div(n, 64)));
+  // Long strips keep each row segment of B one long sequential read; at least two of them so both
+  // threads have work. 16 keeps every strip vector-aligned.
+  const int64_t nch = std::max(ceil_div(n, K.strip_n), std::min<int64_t>(2, ceil_div(n, 64)));
   const int64_t strip = std::min(K.strip_n, round_up(ceil_div(n, nch), 16));
   const int64_t ns = ceil_div(n, strip);
 #pragma omp parallel for schedule(dynamic) if (par)

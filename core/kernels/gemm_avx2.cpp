@@ -16,6 +16,7 @@ namespace {
 
 struct V256 {
   using R = __m256;
+  static constexpr int kRegs = 16;
   static constexpr int W = 8;
   static R zero() { return _mm256_setzero_ps(); }
   static R set1(float x) { return _mm256_set1_ps(x); }
@@ -28,6 +29,7 @@ struct V256 {
   static R load_n(const float* p, int cnt) { return _mm256_maskload_ps(p, mask(cnt)); }
   static void store_n(float* p, R v, int cnt) { _mm256_maskstore_ps(p, mask(cnt), v); }
   static R fmadd(R a, R b, R c) { return _mm256_fmadd_ps(a, b, c); }
+  static R add(R a, R b) { return _mm256_add_ps(a, b); }
   static R mul(R a, R b) { return _mm256_mul_ps(a, b); }
   static float hsum(R v) {
     __m128 s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
@@ -56,9 +58,9 @@ constexpr int kMR = 6, kNV = 2, kNR = kNV * V256::W;
 namespace pup::kernels::detail {
 
 const SgemmKernels& sgemm_avx2() {
-  static const SgemmKernels k{"avx2", kMR, kNR, 6 * 24, 256, 4096, 512,
+  static const SgemmKernels k{"avx2", kMR, kNR, 6 * 24, 256, 4096, 1024,
                               &ukr<V256, kMR, kNV>, &pack_a<kMR>, &pack_b<kNR>,
-                              &small_t<V256>, &small_n<V256, 512>};
+                              &small_t<V256>, &small_n<V256, 1024>};
   return k;
 }
 

@@ -16,6 +16,7 @@ namespace {
 
 struct V512 {
   using R = __m512;
+  static constexpr int kRegs = 32;
   static constexpr int W = 16;
   static R zero() { return _mm512_setzero_ps(); }
   static R set1(float x) { return _mm512_set1_ps(x); }
@@ -25,6 +26,7 @@ struct V512 {
   static R load_n(const float* p, int cnt) { return _mm512_maskz_loadu_ps(mask(cnt), p); }
   static void store_n(float* p, R v, int cnt) { _mm512_mask_storeu_ps(p, mask(cnt), v); }
   static R fmadd(R a, R b, R c) { return _mm512_fmadd_ps(a, b, c); }
+  static R add(R a, R b) { return _mm512_add_ps(a, b); }
   static R mul(R a, R b) { return _mm512_mul_ps(a, b); }
   // By hand, with masked forms only: GCC 12 expands _mm512_reduce_add_ps, the casts and the
   // unmasked shuffles with an "undefined" operand that trips -Wuninitialized.
@@ -131,9 +133,9 @@ void pack_b_512(bool tb, const float* b, int64_t ldb, int64_t kc, int w, float* 
 namespace pup::kernels::detail {
 
 const SgemmKernels& sgemm_avx512() {
-  static const SgemmKernels k{"avx512", kMR, kNR, 14 * 18, 256, 4096, 512,
+  static const SgemmKernels k{"avx512", kMR, kNR, 14 * 18, 256, 4096, 2048,
                               &ukr<V512, kMR, kNV>, &pack_a_512, &pack_b_512,
-                              &small_t<V512>, &small_n<V512, 512>};
+                              &small_t<V512>, &small_n<V512, 2048>};
   return k;
 }
 

@@ -10,6 +10,7 @@ namespace {
 
 struct V1 {
   using R = float;
+  static constexpr int kRegs = 16;
   static constexpr int W = 1;
   static R zero() { return 0.f; }
   static R set1(float x) { return x; }
@@ -20,6 +21,7 @@ struct V1 {
     if (cnt > 0) *p = v;
   }
   static R fmadd(R a, R b, R c) { return a * b + c; }
+  static R add(R a, R b) { return a + b; }
   static R mul(R a, R b) { return a * b; }
   static float hsum(R v) { return v; }
 };

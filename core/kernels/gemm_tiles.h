@@ -8,7 +8,8 @@
 //
 // V provides: R (register), W (lanes), zero(), set1(x), loadu(p), storeu(p, v), load_n(p, cnt)
 // (first cnt lanes, the rest zero, never touching memory past them), store_n(p, v, cnt),
-// fmadd(a, b, c) = a * b + c, mul(a, b), hsum(v) (horizontal sum in a fixed order).
+// fmadd(a, b, c) = a * b + c, mul(a, b), add(a, b), hsum(v) (horizontal sum in a fixed order),
+// and kRegs (vector registers the ISA has).
 #include <algorithm>
 #include <cstdint>
 
@@ -107,41 +108,46 @@ void pack_b(bool tb, const float* __restrict b, int64_t ldb, int64_t kc, int w, 
   }
 }
 
-// Software prefetch distance (floats) along each streamed row: the hardware prefetcher ramps up
-// too slowly on 8 fresh DRAM streams per block.
-constexpr int64_t kDotPrefetch = 256;
+// Accumulators per row of A in dot_rows: enough to hide the FMA latency, few enough (with the A
+// rows) to fit the register file.
+constexpr int dot_unroll(int regs, int m) {
+  const int u = regs / 2 / m;
+  return u >= 8 ? 8 : u >= 4 ? 4 : u >= 2 ? 2 : 1;
+}
 
-// dot(a_i, b_j) for an M x JB block; JB rows of b stream once while the M rows of a stay in cache.
-template <class V, int M, int JB>
-inline void dot_block(int64_t k, const float* __restrict a, int64_t lda, const float* __restrict b,
-                      int64_t ldb, float* out) {
+// dot(a_i, b) for the M rows of a against one row of b. The row of b is read once, front to back,
+// so all of B streams as one sequential run (the fastest way through DRAM here); the M rows of a
+// stay in cache. Lane and accumulator order are fixed by k alone.
+template <class V, int M>
+inline void dot_rows(int64_t k, const float* __restrict a, int64_t lda, const float* __restrict b,
+                     float* out) {
   using R = typename V::R;
-  constexpr int W = V::W;
-  R acc[M][JB];
-  PUP_UNROLL for (int i = 0; i < M; ++i) PUP_UNROLL for (int j = 0; j < JB; ++j) acc[i][j] = V::zero();
+  constexpr int W = V::W, U = dot_unroll(V::kRegs, M);
+  R acc[M][U];
+  PUP_UNROLL for (int i = 0; i < M; ++i) PUP_UNROLL for (int u = 0; u < U; ++u) acc[i][u] = V::zero();
   int64_t p = 0;
-  for (; p + W <= k; p += W) {
-    R bv[JB];
-    if constexpr (W >= 8) {  // one prefetch per cache line at most
-      PUP_UNROLL for (int j = 0; j < JB; ++j) __builtin_prefetch(b + j * ldb + p + kDotPrefetch);
+  for (; p + W * U <= k; p += W * U) {
+    PUP_UNROLL for (int u = 0; u < U; ++u) {
+      const R bv = V::loadu(b + p + u * W);
+      PUP_UNROLL for (int i = 0; i < M; ++i) acc[i][u] = V::fmadd(V::loadu(a + i * lda + p + u * W), bv, acc[i][u]);
     }
-    PUP_UNROLL for (int j = 0; j < JB; ++j) bv[j] = V::loadu(b + j * ldb + p);
-    PUP_UNROLL for (int i = 0; i < M; ++i) {
-      R av = V::loadu(a + i * lda + p);
-      PUP_UNROLL for (int j = 0; j < JB; ++j) acc[i][j] = V::fmadd(av, bv[j], acc[i][j]);
-    }
+  }
+  PUP_UNROLL for (int u = 0; u < U; ++u) {  // the remaining whole vectors (fewer than U)
+    if (p + W > k) break;
+    const R bv = V::loadu(b + p);
+    PUP_UNROLL for (int i = 0; i < M; ++i) acc[i][u] = V::fmadd(V::loadu(a + i * lda + p), bv, acc[i][u]);
+    p += W;
   }
   if (p < k) {
-    int cnt = int(k - p);
-    R bv[JB];
-    PUP_UNROLL for (int j = 0; j < JB; ++j) bv[j] = V::load_n(b + j * ldb + p, cnt);
-    PUP_UNROLL for (int i = 0; i < M; ++i) {
-      R av = V::load_n(a + i * lda + p, cnt);
-      PUP_UNROLL for (int j = 0; j < JB; ++j) acc[i][j] = V::fmadd(av, bv[j], acc[i][j]);
-    }
+    const int cnt = int(k - p);
+    const R bv = V::load_n(b + p, cnt);
+    PUP_UNROLL for (int i = 0; i < M; ++i) acc[i][0] = V::fmadd(V::load_n(a + i * lda + p, cnt), bv, acc[i][0]);
   }
-  PUP_UNROLL for (int i = 0; i < M; ++i) PUP_UNROLL for (int j = 0; j < JB; ++j) out[i * JB + j] =
-      V::hsum(acc[i][j]);
+  PUP_UNROLL for (int i = 0; i < M; ++i) {
+    R s = acc[i][0];
+    PUP_UNROLL for (int u = 1; u < U; ++u) s = V::add(s, acc[i][u]);
+    out[i] = V::hsum(s);
+  }
 }
 
 inline void put(float* cp, float alpha, float s, float beta) {
@@ -152,17 +158,9 @@ inline void put(float* cp, float alpha, float s, float beta) {
 template <class V, int M>
 void small_t_m(int64_t n, int64_t k, float alpha, const float* a, int64_t lda, const float* b,
                int64_t ldb, float beta, float* c, int64_t rs, int64_t cs) {
-  // Enough independent accumulators to cover the FMA latency even at M = 1.
-  constexpr int JB = M == 1 ? 8 : 4;
-  float out[M * JB];
-  int64_t j = 0;
-  for (; j + JB <= n; j += JB) {
-    dot_block<V, M, JB>(k, a, lda, b + j * ldb, ldb, out);
-    for (int i = 0; i < M; ++i)
-      for (int jj = 0; jj < JB; ++jj) put(c + i * rs + (j + jj) * cs, alpha, out[i * JB + jj], beta);
-  }
-  for (; j < n; ++j) {
-    dot_block<V, M, 1>(k, a, lda, b + j * ldb, ldb, out);
+  float out[M];
+  for (int64_t j = 0; j < n; ++j) {
+    dot_rows<V, M>(k, a, lda, b + j * ldb, out);
     for (int i = 0; i < M; ++i) put(c + i * rs + j * cs, alpha, out[i], beta);
   }
 }
