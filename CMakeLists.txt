@@ -73,9 +73,13 @@ else()
   target_link_libraries(pup_io INTERFACE pup_anim)
 endif()
 
+# Training sits above io: it reads datasets and writes checkpoints. Inference never links it.
+pup_library(pup_train train)
+target_link_libraries(pup_train ${pup_train_SCOPE} pup_io)
+
 file(GLOB _cli_srcs CONFIGURE_DEPENDS cli/*.cpp)
 add_executable(puppeteer ${_cli_srcs})
-target_link_libraries(puppeteer PRIVATE pup_io)
+target_link_libraries(puppeteer PRIVATE pup_train)
 
 if(PUP_BUILD_TESTS)
   enable_testing()
@@ -92,7 +96,7 @@ if(PUP_BUILD_TESTS)
     set(_target test_${_area}_${_name})
     add_executable(${_target} ${t} $<TARGET_OBJECTS:pup_catch_main>)
     target_include_directories(${_target} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
-    target_link_libraries(${_target} PRIVATE pup_io Catch2::Catch2)
+    target_link_libraries(${_target} PRIVATE pup_train Catch2::Catch2)
     target_compile_definitions(${_target} PRIVATE
       PUP_SHARED_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../shared"
       PUP_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}"
@@ -111,7 +115,7 @@ if(PUP_BUILD_BENCH)
     foreach(b ${_benches})
       get_filename_component(_name ${b} NAME_WE)
       add_executable(bench_${_name} ${b})
-      target_link_libraries(bench_${_name} PRIVATE pup_io benchmark::benchmark_main Eigen3::Eigen)
+      target_link_libraries(bench_${_name} PRIVATE pup_train benchmark::benchmark_main Eigen3::Eigen)
     endforeach()
   endif()
 endif()
