@@ -11,6 +11,7 @@
 #include "core/ops/index.h"
 #include "core/pup.h"
 #include "fixtures.h"
+#include "json_util.h"
 #include "gradcheck.h"
 #include "io/safetensors.h"
 #include "nn/skeleton_decoder.h"
@@ -20,6 +21,7 @@
 #include "test_util.h"
 
 using namespace pup;
+using pup::test::read_json;
 using pup::test::max_abs_diff;
 
 namespace {
@@ -27,14 +29,6 @@ namespace {
 const char* kFixture = "fixtures/skeleton_tiny";
 
 std::string fixture_path(const std::string& f) { return test::shared_dir() + "/" + kFixture + "/" + f; }
-
-nlohmann::json read_json(const std::string& p) {
-  std::ifstream in(p);
-  REQUIRE(in.good());
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return nlohmann::json::parse(ss.str());
-}
 
 // The decoder's fields from the fixture's config.json, as strings (how configs travel).
 std::map<std::string, std::string> decoder_strings(const nlohmann::json& cfg) {
@@ -84,7 +78,6 @@ Tiny& tiny() {
   static std::unique_ptr<Tiny> t = std::make_unique<Tiny>();
   return *t;
 }
-
 
 // Worst excess over the README's logit tolerance (1e-3 abs + 1e-4 rel); <= 0 passes.
 double logit_excess(const std::vector<float>& got, const std::vector<float>& want) {

@@ -10,12 +10,15 @@
 #include "core/ops/index.h"
 #include "core/pup.h"
 #include "fixtures.h"
+#include "json_util.h"
 #include "gradcheck.h"
 #include "io/safetensors.h"
 #include "nn/michelangelo.h"
 #include "test_util.h"
 
 using namespace pup;
+using pup::test::read_json;
+using pup::test::json_scalars;
 using pup::test::max_abs_diff;
 using pup::test::rand64;
 using V = std::vector<Tensor>;
@@ -25,26 +28,6 @@ namespace {
 const char* kFixture = "fixtures/michelangelo_tiny";
 
 std::string fixture_path(const std::string& file) { return test::shared_dir() + "/" + kFixture + "/" + file; }
-
-
-
-nlohmann::json read_json(const std::string& path) {
-  std::ifstream f(path);
-  REQUIRE(f.good());
-  return nlohmann::json::parse(f);
-}
-
-// config.json scalars as the strings michelangelo_config_from_strings reads.
-std::map<std::string, std::string> json_scalars(const nlohmann::json& j) {
-  std::map<std::string, std::string> kv;
-  for (auto it = j.begin(); it != j.end(); ++it) {
-    const auto& v = it.value();
-    if (v.is_boolean()) kv[it.key()] = v.get<bool>() ? "true" : "false";
-    else if (v.is_number_integer()) kv[it.key()] = std::to_string(v.get<int64_t>());
-    else if (v.is_number()) kv[it.key()] = v.dump();
-  }
-  return kv;
-}
 
 Tensor rows(const Tensor& x, int64_t n) { return narrow(x, 0, 0, n); }
 

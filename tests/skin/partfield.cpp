@@ -9,12 +9,15 @@
 
 #include "core/pup.h"
 #include "fixtures.h"
+#include "json_util.h"
 #include "gradcheck.h"
 #include "io/safetensors.h"
 #include "nn/partfield.h"
 #include "test_util.h"
 
 using namespace pup;
+using pup::test::read_json;
+using pup::test::flatten_json;
 using pup::test::rand64;
 using V = std::vector<Tensor>;
 
@@ -36,31 +39,9 @@ double max_abs_diff(const Tensor& a, const Tensor& b) {
   return m;
 }
 
-
-nlohmann::json read_json(const std::string& path) {
-  std::ifstream f(path);
-  REQUIRE(f.good());
-  return nlohmann::json::parse(f);
-}
-
-// Leaves of a JSON object as partfield_config_from_strings reads them: nested keys joined by dots,
-// lists as JSON text.
-void flatten(const nlohmann::json& j, const std::string& prefix, std::map<std::string, std::string>& kv) {
-  for (auto it = j.begin(); it != j.end(); ++it) {
-    const std::string key = prefix.empty() ? it.key() : prefix + "." + it.key();
-    const auto& v = it.value();
-    if (v.is_object()) flatten(v, key, kv);
-    else if (v.is_boolean()) kv[key] = v.get<bool>() ? "true" : "false";
-    else if (v.is_number_integer()) kv[key] = std::to_string(v.get<int64_t>());
-    else if (v.is_number()) kv[key] = v.dump();
-    else if (v.is_array()) kv[key] = v.dump();
-    else if (v.is_string()) kv[key] = v.get<std::string>();
-  }
-}
-
 nn::PartFieldConfig fixture_config() {
   std::map<std::string, std::string> kv;
-  flatten(read_json(fixture_path("config.json")).at("partfield"), "", kv);
+  flatten_json(read_json(fixture_path("config.json")).at("partfield"), "", kv);
   return nn::partfield_config_from_strings(kv);
 }
 

@@ -8,6 +8,7 @@
 
 #include "core/pup.h"
 #include "fixtures.h"
+#include "json_util.h"
 #include "io/safetensors.h"
 #include "nn/skinning_model.h"
 #include "rig/skin_input.h"
@@ -15,6 +16,9 @@
 #include "test_util.h"
 
 using namespace pup;
+using pup::test::read_json;
+using pup::test::json_scalars;
+using pup::test::flatten_json;
 using pup::test::max_abs_diff;
 
 namespace {
@@ -31,51 +35,18 @@ std::string read_text(const std::string& path) {
   return ss.str();
 }
 
-nlohmann::json read_json(const std::string& path) {
-  std::ifstream f(path);
-  REQUIRE(f.good());
-  return nlohmann::json::parse(f);
-}
-
-
-
-// JSON leaves as the config readers take them: nested keys joined by dots, lists as JSON text.
-void flatten(const nlohmann::json& j, const std::string& prefix, std::map<std::string, std::string>& kv) {
-  for (auto it = j.begin(); it != j.end(); ++it) {
-    const std::string key = prefix.empty() ? it.key() : prefix + "." + it.key();
-    const auto& v = it.value();
-    if (v.is_object()) flatten(v, key, kv);
-    else if (v.is_boolean()) kv[key] = v.get<bool>() ? "true" : "false";
-    else if (v.is_number_integer()) kv[key] = std::to_string(v.get<int64_t>());
-    else if (v.is_number()) kv[key] = v.dump();
-    else if (v.is_array()) kv[key] = v.dump();
-    else if (v.is_string()) kv[key] = v.get<std::string>();
-  }
-}
-
-std::map<std::string, std::string> top_level(const nlohmann::json& j) {
-  std::map<std::string, std::string> kv;
-  for (auto it = j.begin(); it != j.end(); ++it) {
-    const auto& v = it.value();
-    if (v.is_boolean()) kv[it.key()] = v.get<bool>() ? "true" : "false";
-    else if (v.is_number_integer()) kv[it.key()] = std::to_string(v.get<int64_t>());
-    else if (v.is_number()) kv[it.key()] = v.dump();
-  }
-  return kv;
-}
-
 // The three configs of the tiny fixture, from its config.json files.
 nn::SkinningModelConfig fixture_config() {
   auto j = read_json(fixture_path("config.json"));
   nn::SkinningModelConfig c;
-  auto kv = top_level(j);
+  auto kv = json_scalars(j);
   kv["proj_in_features"] = std::to_string(j.at("partfield").at("proj_in_features").get<int64_t>());
   c.net = nn::skinning_config_from_strings(kv);
   std::map<std::string, std::string> pf;
-  flatten(j.at("partfield"), "", pf);
+  flatten_json(j.at("partfield"), "", pf);
   c.partfield = nn::partfield_config_from_strings(pf);
   c.michelangelo = nn::michelangelo_config_from_strings(
-      top_level(read_json(test::shared_dir() + "/fixtures/michelangelo_tiny/config.json")));
+      json_scalars(read_json(test::shared_dir() + "/fixtures/michelangelo_tiny/config.json")));
   return c;
 }
 

@@ -8,12 +8,15 @@
 
 #include "core/pup.h"
 #include "fixtures.h"
+#include "json_util.h"
 #include "gradcheck.h"
 #include "io/safetensors.h"
 #include "nn/skinning_net.h"
 #include "test_util.h"
 
 using namespace pup;
+using pup::test::read_json;
+using pup::test::json_scalars;
 using pup::test::max_abs_diff;
 using pup::test::rand64;
 using V = std::vector<Tensor>;
@@ -24,26 +27,8 @@ const char* kFixture = "fixtures/skinning_tiny";
 
 std::string fixture_path(const std::string& file) { return test::shared_dir() + "/" + kFixture + "/" + file; }
 
-
-
-nlohmann::json read_json(const std::string& path) {
-  std::ifstream f(path);
-  REQUIRE(f.good());
-  return nlohmann::json::parse(f);
-}
-
-std::map<std::string, std::string> json_scalars(const nlohmann::json& j) {
-  std::map<std::string, std::string> kv;
-  for (auto it = j.begin(); it != j.end(); ++it) {
-    const auto& v = it.value();
-    if (v.is_boolean()) kv[it.key()] = v.get<bool>() ? "true" : "false";
-    else if (v.is_number_integer()) kv[it.key()] = std::to_string(v.get<int64_t>());
-  }
-  return kv;
-}
-
 nn::SkinningConfig fixture_config(const nlohmann::json& j) {
-  auto kv = json_scalars(j);
+  auto kv = json_scalars(j, /*with_floats=*/false);
   kv["proj_in_features"] = std::to_string(j.at("partfield").at("proj_in_features").get<int64_t>());
   return nn::skinning_config_from_strings(kv);
 }
