@@ -333,15 +333,23 @@ ConvSetup setup_conv_transpose(const char* where, int nd, const Tensor& x, const
   return cs;
 }
 
-Tensor conv_impl(const char* name, int nd, const Tensor& x, const Tensor& w, const Tensor& b,
-                 const SizeArgs& stride, const SizeArgs& padding, const SizeArgs& dilation,
-                 int64_t groups) {
-  const ConvSetup cs = setup_conv(name, nd, x, w, b, stride, padding, dilation, groups);
+// Convolution and transposed convolution are the same two products with the roles of input and
+// output swapped: the image side (C channels per group, Limg positions) is the input of a
+// convolution and the output of a transposed one; the column side (M channels per group, Lcol
+// positions) the other way round. Forward of one is the gather / scatter the other uses for dx.
+Tensor lowered_conv(const char* name, bool transposed, const ConvSetup& cs, const Tensor& x, const Tensor& w,
+                    const Tensor& b) {
   Tensor xc = x.detach().contiguous(), wc = w.detach().contiguous();
   Tensor bc = b.defined() ? b.detach().contiguous() : Tensor();
-  Tensor out = empty(cs.out_shape, x.dtype());
   const Geom& g = cs.g;
-  const int64_t G = cs.groups, Mo = cs.Cout / G, Lin = g.lin(), Lout = g.lout(), K = g.K();
+  const int64_t G = cs.groups, K = g.K(), Limg = g.lin(), Lcol = g.lout();
+  const int64_t M = (transposed ? cs.Cin : cs.Cout) / G;
+  const int64_t img_ch = transposed ? cs.Cout : cs.Cin, col_ch = transposed ? cs.Cin : cs.Cout;
+  auto img_off = [=](int64_t n, int64_t gi) { return (n * img_ch + gi * g.C) * Limg; };
+  auto col_off = [=](int64_t n, int64_t gi) { return (n * col_ch + gi * M) * Lcol; };
+  const int64_t Lout = transposed ? Limg : Lcol;
+  // gather overwrites its output; scatter accumulates into it.
+  Tensor out = transposed ? zeros(cs.out_shape, x.dtype()) : empty(cs.out_shape, x.dtype());
   dispatch_float(x.dtype(), name, [&](auto tag) {
     using T = decltype(tag);
     Lowering<T> low(g);
@@ -349,9 +357,10 @@ Tensor conv_impl(const char* name, int nd, const Tensor& x, const Tensor& w, con
     const T* pw = wc.data<T>();
     T* py = out.data<T>();
     for (int64_t n = 0; n < cs.N; ++n)
-      for (int64_t gi = 0; gi < G; ++gi)
-        low.gather(px + (n * cs.Cin + gi * g.C) * Lin, pw + gi * Mo * K, Mo,
-                   py + (n * cs.Cout + gi * Mo) * Lout);
+      for (int64_t gi = 0; gi < G; ++gi) {
+        if (transposed) low.scatter(px + col_off(n, gi), pw + gi * M * K, M, py + img_off(n, gi));
+        else low.gather(px + img_off(n, gi), pw + gi * M * K, M, py + col_off(n, gi));
+      }
     if (bc.defined()) add_bias(py, bc.data<T>(), cs.N, cs.Cout, Lout);
     return 0;
   });
@@ -360,7 +369,7 @@ Tensor conv_impl(const char* name, int nd, const Tensor& x, const Tensor& w, con
     Shape xs = x.shape(), ws = w.shape();
     attach(out, name, {x, w, b}, [=](const Tensor& grad) {
       Tensor gy = grad.contiguous();
-      Tensor dx = gx ? zeros(xs, xc.dtype()) : Tensor();
+      Tensor dx = gx ? (transposed ? empty(xs, xc.dtype()) : zeros(xs, xc.dtype())) : Tensor();
       Tensor dw = gw ? empty(ws, xc.dtype()) : Tensor();
       Tensor db = gb ? empty({cs.Cout}, xc.dtype()) : Tensor();
       dispatch_float(xc.dtype(), name, [&](auto tag) {
@@ -369,15 +378,19 @@ Tensor conv_impl(const char* name, int nd, const Tensor& x, const Tensor& w, con
         const T* px = xc.data<T>();
         const T* pw = wc.data<T>();
         const T* pg = gy.data<T>();
-        std::vector<T> wt(gw ? size_t(G * K * Mo) : 0, T(0));
+        std::vector<T> wt(gw ? size_t(G * K * M) : 0, T(0));
         for (int64_t n = 0; n < cs.N; ++n)
           for (int64_t gi = 0; gi < G; ++gi) {
-            const T* gyb = pg + (n * cs.Cout + gi * Mo) * Lout;
-            const int64_t xoff = (n * cs.Cin + gi * g.C) * Lin;
-            if (gx) low.scatter(gyb, pw + gi * Mo * K, Mo, dx.data<T>() + xoff);
-            if (gw) low.weight_grad(px + xoff, gyb, Mo, wt.data() + gi * K * Mo);
+            const T* wg = pw + gi * M * K;
+            if (transposed) {
+              if (gx) low.gather(pg + img_off(n, gi), wg, M, dx.data<T>() + col_off(n, gi));
+              if (gw) low.weight_grad(pg + img_off(n, gi), px + col_off(n, gi), M, wt.data() + gi * K * M);
+            } else {
+              if (gx) low.scatter(pg + col_off(n, gi), wg, M, dx.data<T>() + img_off(n, gi));
+              if (gw) low.weight_grad(px + img_off(n, gi), pg + col_off(n, gi), M, wt.data() + gi * K * M);
+            }
           }
-        if (gw) untranspose_groups(wt, G, K, Mo, dw.data<T>());
+        if (gw) untranspose_groups(wt, G, K, M, dw.data<T>());
         if (gb) bias_grad(pg, cs.N, cs.Cout, Lout, db.data<T>());
         return 0;
       });
@@ -387,61 +400,19 @@ Tensor conv_impl(const char* name, int nd, const Tensor& x, const Tensor& w, con
   return out;
 }
 
+Tensor conv_impl(const char* name, int nd, const Tensor& x, const Tensor& w, const Tensor& b,
+                 const SizeArgs& stride, const SizeArgs& padding, const SizeArgs& dilation,
+                 int64_t groups) {
+  return lowered_conv(name, false, setup_conv(name, nd, x, w, b, stride, padding, dilation, groups), x, w, b);
+}
+
 Tensor conv_transpose_impl(const char* name, int nd, const Tensor& x, const Tensor& w,
                            const Tensor& b, const SizeArgs& stride, const SizeArgs& padding,
                            const SizeArgs& output_padding, int64_t groups,
                            const SizeArgs& dilation) {
-  const ConvSetup cs =
-      setup_conv_transpose(name, nd, x, w, b, stride, padding, output_padding, groups, dilation);
-  Tensor xc = x.detach().contiguous(), wc = w.detach().contiguous();
-  Tensor bc = b.defined() ? b.detach().contiguous() : Tensor();
-  Tensor out = zeros(cs.out_shape, x.dtype());
-  const Geom& g = cs.g;
-  // Here the image side (Lin) is the output and the column side (Lout) the input.
-  const int64_t G = cs.groups, Mi = cs.Cin / G, Limg = g.lin(), Lcol = g.lout(), K = g.K();
-  dispatch_float(x.dtype(), name, [&](auto tag) {
-    using T = decltype(tag);
-    Lowering<T> low(g);
-    const T* px = xc.data<T>();
-    const T* pw = wc.data<T>();
-    T* py = out.data<T>();
-    for (int64_t n = 0; n < cs.N; ++n)
-      for (int64_t gi = 0; gi < G; ++gi)
-        low.scatter(px + (n * cs.Cin + gi * Mi) * Lcol, pw + gi * Mi * K, Mi,
-                    py + (n * cs.Cout + gi * g.C) * Limg);
-    if (bc.defined()) add_bias(py, bc.data<T>(), cs.N, cs.Cout, Limg);
-    return 0;
-  });
-  if (needs_grad({x, w, b})) {
-    const bool gx = x.requires_grad(), gw = w.requires_grad(), gb = b.defined() && b.requires_grad();
-    Shape xs = x.shape(), ws = w.shape();
-    attach(out, name, {x, w, b}, [=](const Tensor& grad) {
-      Tensor gy = grad.contiguous();
-      Tensor dx = gx ? empty(xs, xc.dtype()) : Tensor();
-      Tensor dw = gw ? empty(ws, xc.dtype()) : Tensor();
-      Tensor db = gb ? empty({cs.Cout}, xc.dtype()) : Tensor();
-      dispatch_float(xc.dtype(), name, [&](auto tag) {
-        using T = decltype(tag);
-        Lowering<T> low(g);
-        const T* px = xc.data<T>();
-        const T* pw = wc.data<T>();
-        const T* pg = gy.data<T>();
-        std::vector<T> wt(gw ? size_t(G * K * Mi) : 0, T(0));
-        for (int64_t n = 0; n < cs.N; ++n)
-          for (int64_t gi = 0; gi < G; ++gi) {
-            const T* gyb = pg + (n * cs.Cout + gi * g.C) * Limg;
-            const int64_t xoff = (n * cs.Cin + gi * Mi) * Lcol;
-            if (gx) low.gather(gyb, pw + gi * Mi * K, Mi, dx.data<T>() + xoff);
-            if (gw) low.weight_grad(gyb, px + xoff, Mi, wt.data() + gi * K * Mi);
-          }
-        if (gw) untranspose_groups(wt, G, K, Mi, dw.data<T>());
-        if (gb) bias_grad(pg, cs.N, cs.Cout, Limg, db.data<T>());
-        return 0;
-      });
-      return std::vector<Tensor>{dx, dw, db};
-    });
-  }
-  return out;
+  return lowered_conv(name, true,
+                      setup_conv_transpose(name, nd, x, w, b, stride, padding, output_padding, groups, dilation),
+                      x, w, b);
 }
 
 // ---- pooling ----
