@@ -9,5 +9,10 @@ int run_weights_doc(int argc, char** argv);
 int run_convert(int argc, char** argv);
 int run_skeleton(int argc, char** argv);
 int run_skin(int argc, char** argv);
+int run_train(int argc, char** argv);
+int run_animate(int argc, char** argv);
+int run_inspect(int argc, char** argv);
+int run_eval(int argc, char** argv);
+int run_batch(int argc, char** argv);
 
 }  // namespace pup::cli

@@ -5,6 +5,7 @@
 
 #include "cli/commands.h"
 #include "core/error.h"
+#include "core/kernels/omp_wait.h"
 
 namespace {
 
@@ -18,8 +19,13 @@ const Command kCommands[] = {
     {"rig", "skeleton + skinning weights for a mesh, written as a rigged GLB", pup::cli::run_rig},
     {"skeleton", "a skeleton for a mesh from a SkeletonGPT checkpoint", pup::cli::run_skeleton},
     {"skin", "skinning weights for a mesh and skeleton from a skinning checkpoint", pup::cli::run_skin},
+    {"train", "train the skeleton or skinning model on a folder of rigged assets", pup::cli::run_train},
+    {"animate", "animate a rigged GLB from a video (joint rotations + root motion), animated GLB out", pup::cli::run_animate},
     {"demo", "fit a small MLP with the engine (a smoke test of the build)", pup::cli::run_demo},
     {"convert", "convert a PyTorch .pth checkpoint to safetensors", pup::cli::run_convert},
+    {"inspect", "what a mesh, glTF, rig txt, safetensors or .pth file holds", pup::cli::run_inspect},
+    {"eval", "score a rig against an artist's, or the geometric rigger over a folder of assets", pup::cli::run_eval},
+    {"batch", "rig every mesh of a folder or list, one JSON line per asset", pup::cli::run_batch},
     {"weights-doc", "regenerate the tensor tables of weights_format.md from the models", pup::cli::run_weights_doc},
 };
 
@@ -33,6 +39,7 @@ int usage(FILE* out) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  pup::kernels::prefer_passive_omp_wait(argv);
   if (argc < 2) return usage(stderr);
   if (!std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h")) return usage(stdout);
   for (const Command& c : kCommands) {

@@ -67,7 +67,7 @@ void fit_heads(int64_t& heads, int64_t width, bool given, const char* what, cons
 
 }  // namespace
 
-SkeletonModel load_skeleton_model(const std::string& path, const std::string& where) {
+SkeletonModel load_skeleton_model(const std::string& path, const std::string& where, nn::Precision precision) {
   Checkpoint c = read_checkpoint(path, where);
   PUP_CHECK(c.variant.rfind("skeleton", 0) == 0 || c.variant == "magicarticulate", where, "weights '", path,
             "': a ", c.variant, " checkpoint, expected a skeleton checkpoint (skeleton-joint, skeleton-bone or "
@@ -87,10 +87,11 @@ SkeletonModel load_skeleton_model(const std::string& path, const std::string& wh
   nn::SkeletonGPTConfig cfg = nn::SkeletonGPTConfig::from_weights(c.tensors, base);
   r.model = std::make_unique<nn::SkeletonGPT>(cfg);
   r.model->registry.bind(c.tensors);
+  nn::set_precision(r.model->registry, precision);
   return r;
 }
 
-SkinModel load_skin_model(const std::string& path, const std::string& where) {
+SkinModel load_skin_model(const std::string& path, const std::string& where, nn::Precision precision) {
   Checkpoint c = read_checkpoint(path, where);
   PUP_CHECK(c.variant.rfind("skin", 0) == 0, where, "weights '", path, "': a ", c.variant,
             " checkpoint, expected a skinning checkpoint (skin-depth1 or skin-depth2)");
@@ -108,6 +109,7 @@ SkinModel load_skin_model(const std::string& path, const std::string& where) {
             "PartField's head count", path, r.warnings);
   r.model = std::make_unique<nn::SkinningModel>(cfg);
   r.model->load(c.tensors);
+  nn::set_precision(r.model->registry, precision);
   return r;
 }
 

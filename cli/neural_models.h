@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "nn/precision.h"
 #include "nn/skeleton_gpt.h"
 #include "nn/skinning_model.h"
 
@@ -29,9 +30,12 @@ struct SkinModel {
 };
 
 // Both throw pup::Error naming `path` for a missing file, a checkpoint of the other stage, or
-// one that does not bind (every mismatched name listed).
-SkeletonModel load_skeleton_model(const std::string& path, const std::string& where);
-SkinModel load_skin_model(const std::string& path, const std::string& where);
+// one that does not bind (every mismatched name listed). `precision` gives every Linear a packed
+// bf16/int8 inference copy after binding (nn::set_precision); f32 keeps the weights as bound.
+SkeletonModel load_skeleton_model(const std::string& path, const std::string& where,
+                                  nn::Precision precision = nn::Precision::F32);
+SkinModel load_skin_model(const std::string& path, const std::string& where,
+                          nn::Precision precision = nn::Precision::F32);
 
 }  // namespace pup::cli
 

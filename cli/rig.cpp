@@ -11,8 +11,11 @@
 
 #include "cli/commands.h"
 #include "cli/neural_models.h"
+#include "cli/options.h"
+#include "cli/previews.h"
 #include "cli/progress.h"
 #include "core/error.h"
+#include "nn/precision.h"
 #include "io/gltf.h"
 #include "io/mesh_io.h"
 #include "io/rig_txt.h"
@@ -45,6 +48,9 @@ const char* kUsage =
     "  --threads N            worker threads (default: all cores)\n"
     "  --json                 print a JSON report on stdout\n"
     "  --quiet                no progress line\n"
+    "  --precision f32|bf16|int8  neural: storage of the large weight matrices (default f32)\n"
+    "  --preview DIR          write front.png, side.png (skeleton over the mesh) and heat maps to DIR\n"
+    "  --preview-joints A,B   joints of the heat maps (default: the 4 with the most weight)\n"
     "\n"
     "example:\n"
     "  puppeteer rig samples/0AD_crow/0AD_crow.glb -o crow_rigged.glb --rig-txt crow_rig.txt\n"
@@ -68,84 +74,59 @@ int run_rig(int argc, char** argv) {
   rig::SkeletonOptions nsk;
   rig::SkinOptions nskin;
   rig::GeometricSkeletonOptions sk_opts;
+  PreviewRequest preview;
+  nn::Precision precision = nn::Precision::F32;
   bool json = false, quiet = false;
-  for (int i = 0; i < argc; ++i) {
-    std::string a = argv[i];
-    auto value = [&](const char* name) -> std::string {
-      if (i + 1 >= argc) throw Error(str("[rig] ", name, " needs a value"));
-      return argv[++i];
-    };
-    if (a == "--help" || a == "-h") {
-      std::fputs(kUsage, stdout);
-      return 0;
-    } else if (a == "-o" || a == "--output") {
-      output = value("-o");
-    } else if (a == "--rig-txt") {
-      rig_txt = value("--rig-txt");
-    } else if (a == "--joints") {
-      sk_opts.joints = std::stoi(value("--joints"));
-    } else if (a == "--detail") {
-      std::string d = value("--detail");
-      if (d == "low") sk_opts.detail = rig::GeometricSkeletonOptions::Detail::Low;
-      else if (d == "medium") sk_opts.detail = rig::GeometricSkeletonOptions::Detail::Medium;
-      else if (d == "high") sk_opts.detail = rig::GeometricSkeletonOptions::Detail::High;
-      else {
-        std::fprintf(stderr, "[rig] --detail: got '%s', expected low, medium or high\n", d.c_str());
-        return 1;
+  int rc = parse_or_usage(kUsage, [&] {
+    OptionParser p("rig", argc, argv);
+    while (p.next()) {
+      if (p.is("--rig-txt")) {
+        rig_txt = p.value();
+      } else if (p.is("--joints")) {
+        sk_opts.joints = int(p.int_value(1, 100000));
+      } else if (p.is("--detail")) {
+        std::string d = p.choice({"low", "medium", "high"});
+        sk_opts.detail = d == "low"      ? rig::GeometricSkeletonOptions::Detail::Low
+                         : d == "high"   ? rig::GeometricSkeletonOptions::Detail::High
+                                         : rig::GeometricSkeletonOptions::Detail::Medium;
+      } else if (p.is("--method")) {
+        method = p.choice({"neural", "geometric"});
+      } else if (p.is("--weights")) {
+        weights_dir = p.value();
+      } else if (p.is("--weights-skeleton")) {
+        weights_skel = p.value();
+      } else if (p.is("--weights-skin")) {
+        weights_skin = p.value();
+      } else if (p.is("--points")) {
+        nsk.num_points = nskin.num_points = p.int_value(1);
+      } else if (p.is("--resolution")) {
+        nsk.resolution = nskin.resolution = p.int_value(1);
+      } else if (p.is("--precision")) {
+        precision = nn::parse_precision(p.choice({"f32", "bf16", "int8"}));
+      } else if (p.is("--preview")) {
+        preview.dir = p.value();
+      } else if (p.is("--preview-joints")) {
+        preview.joints = p.list_value();
+      } else {
+        p.unknown();
       }
-    } else if (a == "--method") {
-      method = value("--method");
-    } else if (a == "--weights") {
-      weights_dir = value("--weights");
-    } else if (a == "--weights-skeleton") {
-      weights_skel = value("--weights-skeleton");
-    } else if (a == "--weights-skin") {
-      weights_skin = value("--weights-skin");
-    } else if (a == "--seed" || a == "--points" || a == "--resolution") {
-      int64_t v = 0;
-      try {
-        v = parse_int_option(value(a.c_str()), a.c_str());
-      } catch (const UsageError& e) {
-        std::fprintf(stderr, "[rig] %s\n", e.what());
-        return 1;
-      }
-      if (a == "--seed") nsk.seed = nskin.seed = uint64_t(v);
-      else if (a == "--points") nsk.num_points = nskin.num_points = v;
-      else nsk.resolution = nskin.resolution = v;
-    } else if (a == "--threads") {
-      omp_set_num_threads(std::max(1, std::stoi(value("--threads"))));
-    } else if (a == "--json") {
-      json = true;
-    } else if (a == "--quiet") {
-      quiet = true;
-    } else if (!a.empty() && a[0] == '-') {
-      std::fprintf(stderr, "[rig] unknown option: got '%s'\n\n%s", a.c_str(), kUsage);
-      return 1;
-    } else if (input.empty()) {
-      input = a;
-    } else {
-      std::fprintf(stderr, "[rig] more than one input mesh: got '%s' after '%s'\n", a.c_str(), input.c_str());
-      return 1;
     }
-  }
-  if (input.empty() || output.empty()) {
-    std::fputs(kUsage, stderr);
-    return 1;
-  }
-  const bool have_weights = !weights_dir.empty() || !weights_skel.empty() || !weights_skin.empty();
-  if (method.empty()) method = have_weights ? "neural" : "geometric";
-  if (method != "geometric" && method != "neural") {
-    std::fprintf(stderr, "[rig] --method: got '%s', expected neural or geometric\n", method.c_str());
-    return 1;
-  }
-  if (method == "neural" && weights_dir.empty() && (weights_skel.empty() || weights_skin.empty())) {
-    std::fprintf(stderr, "[rig] --method neural needs --weights DIR or both --weights-skeleton and --weights-skin\n");
-    return 1;
-  }
-  if (method == "geometric" && have_weights) {
-    std::fprintf(stderr, "[rig] --method geometric takes no weights\n");
-    return 1;
-  }
+    if (p.help) return false;
+    p.expect_positional(1, 1, "one input mesh");
+    if (p.output.empty()) p.fail("needs -o <out.glb>");
+    input = p.positional[0];
+    output = p.output;
+    if (p.seed) nsk.seed = nskin.seed = *p.seed;
+    json = p.json;
+    quiet = p.quiet;
+    const bool have_weights = !weights_dir.empty() || !weights_skel.empty() || !weights_skin.empty();
+    if (method.empty()) method = have_weights ? "neural" : "geometric";
+    if (method == "neural" && weights_dir.empty() && (weights_skel.empty() || weights_skin.empty()))
+      p.fail("--method neural needs --weights DIR or both --weights-skeleton and --weights-skin");
+    if (method == "geometric" && have_weights) p.fail("--method geometric takes no weights");
+    return true;
+  });
+  if (rc >= 0) return rc;
 
   auto t0 = std::chrono::steady_clock::now();
   auto secs = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
@@ -165,13 +146,13 @@ int run_rig(int argc, char** argv) {
       if (weights_skin.empty()) weights_skin = found.skin;
     }
     {
-      SkeletonModel sm = load_skeleton_model(weights_skel, "rig");
+      SkeletonModel sm = load_skeleton_model(weights_skel, "rig", precision);
       for (const std::string& w : sm.warnings) report.warnings.push_back(w);
       nsk.progress = [&](const std::string& stage, float f) { progress.update("skeleton: " + stage, f); };
       skeleton = rig::generate_skeleton(mesh, *sm.model, nsk);
     }  // the skeleton model's memory goes before the skinning model's
     t_skel = secs();
-    SkinModel km = load_skin_model(weights_skin, "rig");
+    SkinModel km = load_skin_model(weights_skin, "rig", precision);
     for (const std::string& w : km.warnings) report.warnings.push_back(w);
     nskin.progress = [&](const std::string& stage, float f) { progress.update("skinning: " + stage, f); };
     weights = rig::predict_skin(mesh, skeleton, *km.model, nskin);
@@ -198,16 +179,21 @@ int run_rig(int argc, char** argv) {
     o.inputs.push_back(output);
     io::write_rig_txt(rig_txt, skeleton, &weights, o);
   }
+  preview.inputs = glb.inputs;
+  preview.inputs.push_back(output);
+  std::vector<std::string> previews = write_previews(preview, mesh, skeleton, &weights, "rig");
   progress.done();
   double t_total = secs();
 
   if (json) {
-    std::printf("{\"input\":\"%s\",\"output\":\"%s\",\"method\":\"%s\",\"vertices\":%lld,\"triangles\":%lld,"
-                "\"joints\":%d,\"warnings\":%zu,\"seconds\":{\"read\":%.3f,\"skeleton\":%.3f,\"skinning\":%.3f,"
+    std::string pv;
+    for (const std::string& f : previews) pv += (pv.empty() ? "\"" : ",\"") + json_escape(f) + "\"";
+    std::printf("{\"input\":\"%s\",\"output\":\"%s\",\"method\":\"%s\",\"precision\":\"%s\",\"vertices\":%lld,\"triangles\":%lld,"
+                "\"joints\":%d,\"warnings\":%zu,\"previews\":[%s],\"seconds\":{\"read\":%.3f,\"skeleton\":%.3f,\"skinning\":%.3f,"
                 "\"total\":%.3f}}\n",
-                json_escape(input).c_str(), json_escape(output).c_str(), method.c_str(),
+                json_escape(input).c_str(), json_escape(output).c_str(), method.c_str(), nn::precision_name(precision),
                 (long long)mesh.num_vertices(), (long long)mesh.num_triangles(), skeleton.num_joints(),
-                report.warnings.size(), t_read, t_skel - t_read, t_skin - t_skel, t_total);
+                report.warnings.size(), pv.c_str(), t_read, t_skel - t_read, t_skin - t_skel, t_total);
   } else {
     std::printf("%s: %lld vertices, %lld triangles -> %d joints (%s), wrote %s in %.2f s\n", input.c_str(),
                 (long long)mesh.num_vertices(), (long long)mesh.num_triangles(), skeleton.num_joints(),

@@ -7,8 +7,11 @@
 
 #include "cli/commands.h"
 #include "cli/neural_models.h"
+#include "cli/options.h"
+#include "cli/previews.h"
 #include "cli/progress.h"
 #include "core/error.h"
+#include "nn/precision.h"
 #include "io/gltf.h"
 #include "io/mesh_io.h"
 #include "io/rig_txt.h"
@@ -34,6 +37,8 @@ const char* kUsage =
     "  --threads N            worker threads (default: all cores)\n"
     "  --json                 print a JSON report on stdout\n"
     "  --quiet                no progress line\n"
+    "  --precision f32|bf16|int8  neural: storage of the large weight matrices (default f32)\n"
+    "  --preview DIR          write front.png and side.png (skeleton over the mesh) to DIR\n"
     "\n"
     "exit codes: 0 ok, 1 usage, 2 bad input, 3 internal error\n";
 
@@ -46,62 +51,51 @@ bool ends_with(const std::string& s, const std::string& e) {
 int run_skeleton(int argc, char** argv) {
   std::string input, output, weights;
   rig::SkeletonOptions opts;
+  PreviewRequest preview;
+  nn::Precision precision = nn::Precision::F32;
   bool json = false, quiet = false;
-  try {
-    for (int i = 0; i < argc; ++i) {
-      std::string a = argv[i];
-      auto value = [&](const char* name) -> std::string {
-        if (i + 1 >= argc) throw UsageError(str("[skeleton] ", name, " needs a value"));
-        return argv[++i];
-      };
-      if (a == "--help" || a == "-h") {
-        std::fputs(kUsage, stdout);
-        return 0;
-      } else if (a == "-o" || a == "--output") {
-        output = value("-o");
-      } else if (a == "--weights") {
-        weights = value("--weights");
-      } else if (a == "--mode") {
-        std::string m = value("--mode");
-        if (m == "constrained") opts.mode = rig::DecodeMode::Constrained;
-        else if (m == "greedy") opts.mode = rig::DecodeMode::Greedy;
-        else if (m == "sample") opts.mode = rig::DecodeMode::Sample;
-        else throw UsageError(str("[skeleton] --mode: got '", m, "', expected constrained, greedy or sample"));
-      } else if (a == "--seed") {
-        opts.seed = uint64_t(parse_int_option(value("--seed"), "--seed"));
-      } else if (a == "--points") {
-        opts.num_points = parse_int_option(value("--points"), "--points");
-      } else if (a == "--resolution") {
-        opts.resolution = parse_int_option(value("--resolution"), "--resolution");
-      } else if (a == "--threads") {
-        omp_set_num_threads(int(std::max<int64_t>(1, parse_int_option(value("--threads"), "--threads"))));
-      } else if (a == "--json") {
-        json = true;
-      } else if (a == "--quiet") {
-        quiet = true;
-      } else if (!a.empty() && a[0] == '-') {
-        throw UsageError(str("[skeleton] unknown option: got '", a, "'"));
-      } else if (input.empty()) {
-        input = a;
+  int rc = parse_or_usage(kUsage, [&] {
+    OptionParser p("skeleton", argc, argv);
+    while (p.next()) {
+      if (p.is("--weights")) {
+        weights = p.value();
+      } else if (p.is("--mode")) {
+        std::string m = p.choice({"constrained", "greedy", "sample"});
+        opts.mode = m == "greedy" ? rig::DecodeMode::Greedy
+                    : m == "sample" ? rig::DecodeMode::Sample
+                                    : rig::DecodeMode::Constrained;
+      } else if (p.is("--points")) {
+        opts.num_points = p.int_value(1);
+      } else if (p.is("--resolution")) {
+        opts.resolution = p.int_value(1);
+      } else if (p.is("--precision")) {
+        precision = nn::parse_precision(p.choice({"f32", "bf16", "int8"}));
+      } else if (p.is("--preview")) {
+        preview.dir = p.value();
       } else {
-        throw UsageError(str("[skeleton] more than one input mesh: got '", a, "' after '", input, "'"));
+        p.unknown();
       }
     }
-    if (input.empty() || output.empty() || weights.empty())
-      throw UsageError("[skeleton] needs a mesh, --weights and -o");
+    if (p.help) return false;
+    p.expect_positional(0, 1, "one input mesh");
+    if (p.positional.empty() || p.output.empty() || weights.empty()) p.fail("needs a mesh, --weights and -o");
+    input = p.positional[0];
+    output = p.output;
+    if (p.seed) opts.seed = *p.seed;
+    json = p.json;
+    quiet = p.quiet;
     if (!ends_with(output, ".txt") && !ends_with(output, ".glb"))
-      throw UsageError(str("[skeleton] -o: got '", output, "', expected a .txt or .glb file"));
-  } catch (const UsageError& e) {
-    std::fprintf(stderr, "%s\n\n%s", e.what(), kUsage);
-    return 1;
-  }
+      p.fail(str("-o: got '", output, "', expected a .txt or .glb file"));
+    return true;
+  });
+  if (rc >= 0) return rc;
 
   auto t0 = std::chrono::steady_clock::now();
   auto secs = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
   Progress progress(!quiet && !json);
   rig::Mesh mesh = io::read_mesh(input);
   rig::validate(mesh);
-  SkeletonModel m = load_skeleton_model(weights, "skeleton");
+  SkeletonModel m = load_skeleton_model(weights, "skeleton", precision);
   for (const std::string& w : m.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
   double t_load = secs();
 
@@ -123,12 +117,14 @@ int run_skeleton(int argc, char** argv) {
     o.inputs = {input, weights};
     io::write_glb(output, mesh, r.skeleton, none, o);
   }
+  preview.inputs = {input, weights, output};
+  write_previews(preview, mesh, r.skeleton, nullptr, "skeleton");
   progress.done();
   double t_total = secs();
   if (json) {
-    std::printf("{\"input\":\"%s\",\"output\":\"%s\",\"method\":\"neural\",\"variant\":\"%s\",\"joints\":%d,"
+    std::printf("{\"input\":\"%s\",\"output\":\"%s\",\"method\":\"neural\",\"precision\":\"%s\",\"variant\":\"%s\",\"joints\":%d,"
                 "\"tokens\":%zu,\"eos\":%s,\"seconds\":{\"load\":%.3f,\"skeleton\":%.3f,\"total\":%.3f}}\n",
-                json_string(input).c_str(), json_string(output).c_str(), m.variant.c_str(), r.skeleton.num_joints(),
+                json_string(input).c_str(), json_string(output).c_str(), nn::precision_name(precision), m.variant.c_str(), r.skeleton.num_joints(),
                 r.decode.tokens.size(), r.decode.ended_with_eos ? "true" : "false", t_load, t_gen - t_load, t_total);
   } else {
     std::printf("%s -> %d joints (%s), wrote %s in %.2f s\n", input.c_str(), r.skeleton.num_joints(),

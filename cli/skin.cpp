@@ -8,8 +8,11 @@
 
 #include "cli/commands.h"
 #include "cli/neural_models.h"
+#include "cli/options.h"
+#include "cli/previews.h"
 #include "cli/progress.h"
 #include "core/error.h"
+#include "nn/precision.h"
 #include "io/gltf.h"
 #include "io/mesh_io.h"
 #include "io/rig_txt.h"
@@ -37,6 +40,9 @@ const char* kUsage =
     "  --threads N            worker threads (default: all cores)\n"
     "  --json                 print a JSON report on stdout\n"
     "  --quiet                no progress line\n"
+    "  --precision f32|bf16|int8  neural: storage of the large weight matrices (default f32)\n"
+    "  --preview DIR          write front.png, side.png and heat maps to DIR\n"
+    "  --preview-joints A,B   joints of the heat maps (default: the 4 with the most weight)\n"
     "\n"
     "exit codes: 0 ok, 1 usage, 2 bad input, 3 internal error\n";
 
@@ -58,53 +64,46 @@ static rig::Skeleton read_skeleton_file(const std::string& path, const std::stri
 int run_skin(int argc, char** argv) {
   std::string input, output, weights, skeleton_file, rig_txt;
   rig::SkinOptions opts;
+  PreviewRequest preview;
+  nn::Precision precision = nn::Precision::F32;
   bool json = false, quiet = false;
-  try {
-    for (int i = 0; i < argc; ++i) {
-      std::string a = argv[i];
-      auto value = [&](const char* name) -> std::string {
-        if (i + 1 >= argc) throw UsageError(str("[skin] ", name, " needs a value"));
-        return argv[++i];
-      };
-      if (a == "--help" || a == "-h") {
-        std::fputs(kUsage, stdout);
-        return 0;
-      } else if (a == "-o" || a == "--output") {
-        output = value("-o");
-      } else if (a == "--weights") {
-        weights = value("--weights");
-      } else if (a == "--skeleton") {
-        skeleton_file = value("--skeleton");
-      } else if (a == "--rig-txt") {
-        rig_txt = value("--rig-txt");
-      } else if (a == "--no-post-filter") {
+  int rc = parse_or_usage(kUsage, [&] {
+    OptionParser p("skin", argc, argv);
+    while (p.next()) {
+      if (p.is("--weights")) {
+        weights = p.value();
+      } else if (p.is("--skeleton")) {
+        skeleton_file = p.value();
+      } else if (p.is("--rig-txt")) {
+        rig_txt = p.value();
+      } else if (p.is("--no-post-filter")) {
         opts.post_filter = false;
-      } else if (a == "--seed") {
-        opts.seed = uint64_t(parse_int_option(value("--seed"), "--seed"));
-      } else if (a == "--points") {
-        opts.num_points = parse_int_option(value("--points"), "--points");
-      } else if (a == "--resolution") {
-        opts.resolution = parse_int_option(value("--resolution"), "--resolution");
-      } else if (a == "--threads") {
-        omp_set_num_threads(int(std::max<int64_t>(1, parse_int_option(value("--threads"), "--threads"))));
-      } else if (a == "--json") {
-        json = true;
-      } else if (a == "--quiet") {
-        quiet = true;
-      } else if (!a.empty() && a[0] == '-') {
-        throw UsageError(str("[skin] unknown option: got '", a, "'"));
-      } else if (input.empty()) {
-        input = a;
+      } else if (p.is("--points")) {
+        opts.num_points = p.int_value(1);
+      } else if (p.is("--resolution")) {
+        opts.resolution = p.int_value(1);
+      } else if (p.is("--precision")) {
+        precision = nn::parse_precision(p.choice({"f32", "bf16", "int8"}));
+      } else if (p.is("--preview")) {
+        preview.dir = p.value();
+      } else if (p.is("--preview-joints")) {
+        preview.joints = p.list_value();
       } else {
-        throw UsageError(str("[skin] more than one input mesh: got '", a, "' after '", input, "'"));
+        p.unknown();
       }
     }
-    if (input.empty() || output.empty() || weights.empty() || skeleton_file.empty())
-      throw UsageError("[skin] needs a mesh, --skeleton, --weights and -o");
-  } catch (const UsageError& e) {
-    std::fprintf(stderr, "%s\n\n%s", e.what(), kUsage);
-    return 1;
-  }
+    if (p.help) return false;
+    p.expect_positional(0, 1, "one input mesh");
+    if (p.positional.empty() || p.output.empty() || weights.empty() || skeleton_file.empty())
+      p.fail("needs a mesh, --skeleton, --weights and -o");
+    input = p.positional[0];
+    output = p.output;
+    if (p.seed) opts.seed = *p.seed;
+    json = p.json;
+    quiet = p.quiet;
+    return true;
+  });
+  if (rc >= 0) return rc;
 
   auto t0 = std::chrono::steady_clock::now();
   auto secs = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
@@ -112,7 +111,7 @@ int run_skin(int argc, char** argv) {
   rig::Mesh mesh = io::read_mesh(input);
   rig::validate(mesh);
   rig::Skeleton skeleton = read_skeleton_file(skeleton_file, "skin");
-  SkinModel m = load_skin_model(weights, "skin");
+  SkinModel m = load_skin_model(weights, "skin", precision);
   for (const std::string& w : m.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
   double t_load = secs();
 
@@ -128,12 +127,14 @@ int run_skin(int argc, char** argv) {
     o.inputs = {input, weights, skeleton_file, output};
     io::write_rig_txt(rig_txt, skeleton, &w, o);
   }
+  preview.inputs = {input, weights, skeleton_file, output};
+  write_previews(preview, mesh, skeleton, &w, "skin");
   progress.done();
   double t_total = secs();
   if (json) {
-    std::printf("{\"input\":\"%s\",\"output\":\"%s\",\"method\":\"neural\",\"variant\":\"%s\",\"vertices\":%lld,"
+    std::printf("{\"input\":\"%s\",\"output\":\"%s\",\"method\":\"neural\",\"precision\":\"%s\",\"variant\":\"%s\",\"vertices\":%lld,"
                 "\"joints\":%d,\"seconds\":{\"load\":%.3f,\"skinning\":%.3f,\"total\":%.3f}}\n",
-                json_string(input).c_str(), json_string(output).c_str(), m.variant.c_str(),
+                json_string(input).c_str(), json_string(output).c_str(), nn::precision_name(precision), m.variant.c_str(),
                 (long long)mesh.num_vertices(), skeleton.num_joints(), t_load, t_skin - t_load, t_total);
   } else {
     std::printf("%s: %lld vertices, %d joints (%s), wrote %s in %.2f s\n", input.c_str(),

@@ -9,11 +9,13 @@
 // Slots are raw pointers into the model: a model must not be moved or copied after registering
 // (ParamRegistry itself is neither copyable nor movable, so a model holding one by value inherits
 // that), and layers kept in a std::vector must be allocated before they register.
+#include <functional>
 #include <string>
 #include <utility>
 #include <vector>
 
 #include "core/tensor_map.h"
+#include "nn/precision.h"
 
 namespace pup::nn {
 
@@ -54,6 +56,8 @@ class ParamScope {
   Tensor& optional_buffer(const std::string& name, Tensor* slot, const Shape& shape,
                           DType t = DType::F32) const;
   const std::string& prefix() const { return prefix_; }
+  // See ParamRegistry::add_precision_hook.
+  void precision_hook(std::function<bool(Precision)> hook) const;
 
  private:
   std::string full(const std::string& name) const;
@@ -97,6 +101,12 @@ class ParamRegistry {
   // "name  f32[64, 64]  param" lines, for documentation and debugging.
   std::string describe() const;
 
+  // Layers that can keep an inference-only low-precision copy of their weights (nn::Linear)
+  // register a hook when they declare; set_precision(registry, p) runs them. The hook returns
+  // whether the layer converted. Kept on the registry so no list of layers outlives its model.
+  void add_precision_hook(std::function<bool(Precision)> hook) { precision_hooks_.push_back(std::move(hook)); }
+  const std::vector<std::function<bool(Precision)>>& precision_hooks() const { return precision_hooks_; }
+
   size_t size() const { return slots_.size(); }
   const std::string& owner() const { return owner_; }
 
@@ -107,6 +117,7 @@ class ParamRegistry {
   };
   std::string owner_;
   std::vector<Slot> slots_;
+  std::vector<std::function<bool(Precision)>> precision_hooks_;
 };
 
 }  // namespace pup::nn

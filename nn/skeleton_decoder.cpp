@@ -79,6 +79,13 @@ void gemv(const float* w, const float* b, const float* x, float* y, int64_t out,
   kernels::gemm(false, true, 1, out, in, 1.f, x, in, w, in, beta, y, out);
 }
 
+// The layer's packed bf16/int8 copy when set_precision gave it one (checked per call, so a
+// precision change after the session was made takes effect), else the session's f32 rows.
+void project(const Linear& l, const float* w, const float* b, const float* x, float* y, int64_t out, int64_t in) {
+  if (l.packed()) return l.apply(x, 1, y);
+  gemv(w, b, x, y, out, in);
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------- config
@@ -420,6 +427,12 @@ SkeletonDecoderSession::SkeletonDecoderSession(const SkeletonDecoder& decoder, b
     w.b2 = ptr(l.fc2.bias, "fc2");
     w.ln2w = ptr(l.final_layer_norm.weight, "final_layer_norm");
     w.ln2b = ptr(l.final_layer_norm.bias, "final_layer_norm");
+    w.q = &l.q_proj;
+    w.k = &l.k_proj;
+    w.v = &l.v_proj;
+    w.o = &l.out_proj;
+    w.f1 = &l.fc1;
+    w.f2 = &l.fc2;
     lw_.push_back(w);
   }
   // The cache storage never moves (allocated once for every layer), so its per-layer base
@@ -513,9 +526,9 @@ std::span<const float> SkeletonDecoderSession::step(int64_t token) {
   token_input_row(token, t, h);
   for (int64_t l = 0; l < cfg_.num_layers; ++l) {
     const LayerWeights& w = lw_[size_t(l)];
-    gemv(w.wq, w.bq, h, q_.data(), H, H);
-    gemv(w.wk, w.bk, h, k_.data(), H, H);
-    gemv(w.wv, w.bv, h, v_.data(), H, H);
+    project(*w.q, w.wq, w.bq, h, q_.data(), H, H);
+    project(*w.k, w.wk, w.bk, h, k_.data(), H, H);
+    project(*w.v, w.wv, w.bv, h, v_.data(), H, H);
     cache_.append(l, k_view_, v_view_);
     const int64_t L = cache_.length(l);
     const float* kb = kbase_[size_t(l)];
@@ -540,12 +553,12 @@ std::span<const float> SkeletonDecoderSession::step(int64_t token) {
       for (int64_t j = 0; j < L; ++j) sc[j] *= inv;
       kernels::gemm(false, false, 1, D, L, 1.f, sc, L, vh, D, 0.f, att_.data() + hd * D, D);
     }
-    gemv(w.wo, w.bo, att_.data(), x_.data(), H, H);
+    project(*w.o, w.wo, w.bo, att_.data(), x_.data(), H, H);
     for (int64_t i = 0; i < H; ++i) x_[size_t(i)] += h[i];
     layer_norm_row(x_.data(), w.ln1w, w.ln1b, h, H, eps);
-    gemv(w.w1, w.b1, h, ffn_.data(), F, H);
+    project(*w.f1, w.w1, w.b1, h, ffn_.data(), F, H);
     for (int64_t i = 0; i < F; ++i) ffn_[size_t(i)] = std::max(ffn_[size_t(i)], 0.f);
-    gemv(w.w2, w.b2, ffn_.data(), x_.data(), H, F);
+    project(*w.f2, w.w2, w.b2, ffn_.data(), x_.data(), H, F);
     for (int64_t i = 0; i < H; ++i) x_[size_t(i)] += h[i];
     layer_norm_row(x_.data(), w.ln2w, w.ln2b, h, H, eps);
   }

@@ -173,6 +173,7 @@ class SkeletonDecoderSession {
  private:
   struct LayerWeights {
     const float *wq, *bq, *wk, *bk, *wv, *bv, *wo, *bo, *ln1w, *ln1b, *w1, *b1, *w2, *b2, *ln2w, *ln2b;
+    const Linear *q, *k, *v, *o, *f1, *f2;  // for their packed bf16/int8 copies (nn::set_precision)
   };
   void check_step(int64_t token, const char* where) const;
   void token_input_row(int64_t token, int64_t t, float* out) const;
