@@ -1,0 +1,560 @@
+// `puppeteer animate <rigged.glb> --video <frames_dir> -o <animated.glb>`: fits per-frame joint
+// rotations and root motion so that the skinned, rendered mesh follows a video (spec 5), and writes
+// the input model with the skin and one animation. With --ground-truth it also scores the result
+// against a ../shared/clips case.
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <numeric>
+#include <optional>
+#include <random>
+#include <string>
+
+#include "anim/anim_eval.h"
+#include "anim/optimize.h"
+#include "anim/result_clip.h"
+#include "anim/track.h"
+#include "anim/visibility.h"
+#include "cli/commands.h"
+#include "cli/json_writer.h"
+#include "cli/options.h"
+#include "core/error.h"
+#include "core/ops/view.h"
+#include "io/camera_json.h"
+#include "io/clip_case.h"
+#include "io/frames.h"
+#include "io/gltf.h"
+#include "io/image.h"
+
+namespace pup::cli {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+const char* kUsage =
+    "usage: puppeteer animate <rigged.glb> --video <frames_dir> -o <animated.glb> [options]\n"
+    "\n"
+    "Animates a rigged model from a video of it moving: optimises per-frame local joint rotations\n"
+    "and root motion (frame 0 = the rest pose) so that the skinned mesh, rendered with the video's\n"
+    "camera, matches the frames' silhouettes, colours and 2D point tracks. Writes the input model\n"
+    "(meshes, materials, UVs, skin) with one animation at the video's frame rate.\n"
+    "\n"
+    "options:\n"
+    "  -o, --output FILE      animated GLB to write (required; never one of the inputs)\n"
+    "  --video DIR            frames (PNG/JPEG, sorted by name; any size, squared and resized)\n"
+    "  --masks DIR            foreground masks (default: alpha, else keyed from the white background)\n"
+    "  --camera FILE          camera.json (../shared/clips format or the reference's camera json)\n"
+    "  --view NAME            one of the reference views: front back left right front_left\n"
+    "                         front_right back_left back_right (default front)\n"
+    "  --tracks FILE          joint tracks .npy [T, J, 2] (or [1, T, J, 2]) in frame pixels, as\n"
+    "                         CoTracker writes them (default: the built-in Lucas-Kanade tracker seeded\n"
+    "                         at the projected joints and visible vertices of frame 0)\n"
+    "  --vertex-tracks N      built-in tracker: visible vertices to track (default 1000, 0 = none)\n"
+    "  --iters N              optimiser iterations (default 200)\n"
+    "  --size S               working image size (default 256)\n"
+    "  --fps F                frame rate of the video (default 10, or the case's with --ground-truth)\n"
+    "  --no-rgb               silhouette and tracks only (no colour term)\n"
+    "  --ground-truth DIR     a ../shared/clips case: prints the errors against its ground truth and\n"
+    "                         the rest-pose baseline. The rig is then taken from the case (its\n"
+    "                         frame-0 mesh, joints, parents and weights, as its README prescribes; in\n"
+    "                         clipstart mode the frame-0 pose is the rest pose); the GLB still gives\n"
+    "                         materials and UVs when its vertices are in the case's order. The\n"
+    "                         camera and fps default to the case's.\n"
+    "  --frames N             use only the first N frames\n"
+    "  --raw DIR              also write local_quats.npy (w,x,y,z), root_quats.npy (w,x,y,z),\n"
+    "                         root_pos.npy and rest_local_positions.npy (normalised frame)\n"
+    "  --threads N            worker threads (default: all cores)\n"
+    "  --seed N               vertex-track sampling seed (default 0)\n"
+    "  --json                 print a JSON report on stdout\n"
+    "  --quiet                no progress line\n"
+    "\n"
+    "examples:\n"
+    "  puppeteer animate fox_rigged.glb --video fox/frames --view right -o fox_anim.glb\n"
+    "  puppeteer animate ../shared/assets/Whale/whale.glb --video ../shared/clips/Whale_swim_right/frames \\\n"
+    "      --ground-truth ../shared/clips/Whale_swim_right --no-rgb --size 128 --iters 60 -o whale.glb\n"
+    "\n"
+    "exit codes: 0 ok, 1 usage, 2 bad input, 3 internal error\n";
+
+struct Rig {
+  anim::RiggedMesh rm;
+  anim::Normalization norm;
+  rig::Mesh mesh;               // what the GLB gets (asset units)
+  rig::Skeleton skeleton;       // parents-first, asset units
+  rig::SkinWeights weights;     // [V, J] in skeleton order
+  std::vector<int32_t> order;   // skeleton joint i = Kinematics joint order[i]
+  std::vector<std::string> warnings;
+};
+
+// Per-vertex albedo: material base colour times the texture at the vertex's UV (nearest texel)
+// times the vertex colour. A per-vertex approximation of the reference's per-face texture atlas.
+Tensor vertex_albedo(const rig::Mesh& m) {
+  const int64_t V = m.num_vertices();
+  std::vector<float> c(size_t(V * 3), 0.8f);
+  std::vector<int32_t> mat(static_cast<size_t>(V), -1);
+  for (const rig::Part& p : m.parts)
+    for (int32_t f = p.first_triangle; f < p.first_triangle + p.triangle_count && f < int32_t(m.triangles.size()); ++f)
+      for (int32_t v : m.triangles[size_t(f)]) mat[size_t(v)] = p.material;
+  std::vector<io::Image> tex(m.images.size());
+  std::vector<char> tex_ok(m.images.size(), 0);
+  for (int64_t v = 0; v < V; ++v) {
+    const int32_t mi = mat[size_t(v)];
+    if (mi < 0 || mi >= int32_t(m.materials.size())) continue;
+    const rig::Material& mt = m.materials[size_t(mi)];
+    float rgb[3] = {mt.base_color[0], mt.base_color[1], mt.base_color[2]};
+    const int32_t ti = mt.base_color_texture;
+    if (ti >= 0 && ti < int32_t(m.images.size()) && !m.uvs.empty()) {
+      if (!tex_ok[size_t(ti)]) {
+        tex_ok[size_t(ti)] = 2;
+        try {
+          const auto& b = m.images[size_t(ti)].bytes;
+          tex[size_t(ti)] = io::convert_channels(io::decode_image(b.data(), b.size(), "texture"), 3);
+          tex_ok[size_t(ti)] = 1;
+        } catch (const Error&) {
+        }
+      }
+      if (tex_ok[size_t(ti)] == 1) {
+        const io::Image& im = tex[size_t(ti)];
+        float u = m.uvs[size_t(v)][0], w = m.uvs[size_t(v)][1];
+        u -= std::floor(u);
+        w -= std::floor(w);
+        int x = std::clamp(int(u * float(im.width)), 0, im.width - 1);
+        int y = std::clamp(int(w * float(im.height)), 0, im.height - 1);
+        for (int k = 0; k < 3; ++k) rgb[k] *= float(im.at(y, x, k)) / 255.0f;
+      }
+    }
+    for (int k = 0; k < 3; ++k) c[size_t(v * 3 + k)] = rgb[k];
+  }
+  if (!m.colors.empty())
+    for (int64_t v = 0; v < V; ++v)
+      for (int k = 0; k < 3; ++k) c[size_t(v * 3 + k)] *= m.colors[size_t(v)][size_t(k)];
+  return from_vector<float>(c, {V, 3});
+}
+
+// Rows without weight follow their nearest joint (LBS would collapse them to the origin).
+void bind_unweighted(std::vector<float>& w, int64_t V, int32_t J, const std::vector<double>& verts,
+                     const std::vector<double>& joints) {
+  for (int64_t v = 0; v < V; ++v) {
+    double s = 0;
+    for (int32_t j = 0; j < J; ++j) s += w[size_t(v * J + j)];
+    if (s > 1e-8) {
+      for (int32_t j = 0; j < J; ++j) w[size_t(v * J + j)] = float(w[size_t(v * J + j)] / s);
+      continue;
+    }
+    int32_t best = 0;
+    double bd = 1e300;
+    for (int32_t j = 0; j < J; ++j) {
+      double d = 0;
+      for (int k = 0; k < 3; ++k) d += std::pow(verts[size_t(v * 3 + k)] - joints[size_t(j * 3 + k)], 2);
+      if (d < bd) bd = d, best = j;
+    }
+    w[size_t(v * J + best)] = 1;
+  }
+}
+
+Rig rig_from_glb(const io::GltfModel& g) {
+  Rig r;
+  r.mesh = g.mesh;
+  r.skeleton = g.skeleton;
+  r.weights = g.weights;
+  r.norm = anim::bbox_normalization(g.mesh.positions);
+  const int64_t V = g.mesh.num_vertices();
+  const int32_t J = g.skeleton.num_joints();
+  std::vector<double> v(size_t(V * 3)), j(size_t(J * 3));
+  for (int64_t i = 0; i < V; ++i)
+    for (int k = 0; k < 3; ++k)
+      v[size_t(i * 3 + k)] = (double(g.mesh.positions[size_t(i)][size_t(k)]) - r.norm.center[size_t(k)]) * r.norm.scale;
+  for (int32_t i = 0; i < J; ++i)
+    for (int k = 0; k < 3; ++k)
+      j[size_t(i * 3 + k)] = (double(g.skeleton.joints[size_t(i)][size_t(k)]) - r.norm.center[size_t(k)]) * r.norm.scale;
+  std::vector<float> w = g.weights.w;
+  bind_unweighted(w, V, J, v, j);
+  r.rm.vertices = from_vector<double>(v, {V, 3}, DType::F32);
+  std::vector<int64_t> f;
+  for (const rig::Tri& t : g.mesh.triangles) f.insert(f.end(), t.begin(), t.end());
+  r.rm.faces = from_vector<int64_t>(f, {g.mesh.num_triangles(), 3});
+  r.rm.weights = from_vector<float>(w, {V, J});
+  r.rm.colors = vertex_albedo(g.mesh);
+  r.rm.kin = anim::make_kinematics(g.skeleton.parents, from_vector<double>(j, {J, 3}, DType::F32));
+  r.order.resize(size_t(J));
+  std::iota(r.order.begin(), r.order.end(), 0);
+  return r;
+}
+
+// The case's own normalised rig (README "Rest mesh for the optimizer"); the GLB lends its
+// materials when its vertices and triangles are the case's.
+Rig rig_from_case(const io::ClipCase& c, const io::GltfModel* g) {
+  Rig r;
+  r.norm.center = c.norm_center;
+  r.norm.scale = c.norm_scale;
+  const int64_t V = c.num_vertices;
+  const int32_t J = int32_t(c.num_joints);
+  Tensor v0 = select(c.vertices, 0, 0).contiguous(), j0 = select(c.joint_positions, 0, 0).contiguous();
+  std::vector<int32_t> parents = c.parents;
+  int32_t root = c.root_joint >= 0 && c.root_joint < J ? c.root_joint : 0;
+  for (int32_t j = 0; j < J; ++j)
+    if (parents[size_t(j)] < 0 && j != root) {
+      parents[size_t(j)] = root;
+      r.warnings.push_back(str("joint '", c.joint_names[size_t(j)], "' is a second root: attached to '",
+                               c.joint_names[size_t(root)], "'"));
+    }
+  r.rm.kin = anim::make_kinematics(parents, j0);
+  r.rm.vertices = v0;
+  r.rm.faces = c.faces;
+  std::vector<float> w = io::clip_case_dense_weights(c).to_vector<float>();
+  bind_unweighted(w, V, J, v0.to_vector<double>(), j0.to_vector<double>());
+  r.rm.weights = from_vector<float>(w, {V, J});
+
+  rig::Skeleton unsorted = anim::kinematics_skeleton(r.rm.kin, r.norm, {}, c.joint_names);
+  r.skeleton = rig::sort_parents_first(unsorted, &r.order);
+  r.weights.num_vertices = V;
+  r.weights.num_joints = J;
+  r.weights.w.resize(size_t(V * J));
+  for (int64_t i = 0; i < V; ++i)
+    for (int32_t k = 0; k < J; ++k) r.weights.at(i, k) = w[size_t(i * J + r.order[size_t(k)])];
+
+  std::vector<float> pv = v0.to_vector<float>();
+  std::vector<int64_t> fv = c.faces.to_vector<int64_t>();
+  bool same = g && g->mesh.num_vertices() == V && g->mesh.num_triangles() == c.num_faces;
+  for (int64_t f = 0; same && f < c.num_faces; ++f)
+    for (int k = 0; k < 3; ++k) same = same && g->mesh.triangles[size_t(f)][size_t(k)] == fv[size_t(f * 3 + k)];
+  if (same) {
+    r.mesh = g->mesh;
+  } else {
+    r.mesh = rig::Mesh();
+    for (int64_t f = 0; f < c.num_faces; ++f)
+      r.mesh.triangles.push_back({int32_t(fv[size_t(f * 3)]), int32_t(fv[size_t(f * 3 + 1)]), int32_t(fv[size_t(f * 3 + 2)])});
+    if (g) r.warnings.push_back("the GLB's vertex order differs from the case's: the output has no materials");
+  }
+  r.mesh.positions.resize(size_t(V));
+  for (int64_t i = 0; i < V; ++i)
+    for (int k = 0; k < 3; ++k)
+      r.mesh.positions[size_t(i)][size_t(k)] = float(pv[size_t(i * 3 + k)] / r.norm.scale + r.norm.center[size_t(k)]);
+  if (same) {
+    // The GLB's normals belong to its own bind mesh: drop them (viewers then shade flat) when the
+    // case's rest mesh is somewhere else (clipstart pose, another bind-to-world choice).
+    double dev = 0;
+    for (int64_t i = 0; i < V; ++i)
+      for (int k = 0; k < 3; ++k)
+        dev = std::max(dev, std::abs((double(g->mesh.positions[size_t(i)][size_t(k)]) - r.norm.center[size_t(k)]) *
+                                         r.norm.scale - double(pv[size_t(i * 3 + k)])));
+    if (dev > 1e-3) {
+      r.mesh.normals.clear();
+      r.warnings.push_back(str("the case's rest mesh is not the GLB's bind mesh (", dev,
+                               " normalised units apart): normals dropped"));
+    }
+  }
+  r.rm.colors = vertex_albedo(r.mesh);
+  return r;
+}
+
+// [T, J, 2] joint tracks from a CoTracker-style .npy, mapped from source to working pixels.
+Tensor load_joint_tracks(const std::string& path, int64_t T, int32_t J, const io::VideoFrames& vf) {
+  Tensor t = io::read_npy(path).to(DType::F32);
+  if (t.dim() == 4 && t.size(0) == 1) t = select(t, 0, 0);
+  PUP_CHECK(t.dim() == 3 && t.size(0) >= T && t.size(1) == J && t.size(2) == 2, "animate",
+            "'", path, "': tracks: got ", t.str(), ", expected [T >= ", T, ", ", J, ", 2]");
+  t = narrow(t, 0, 0, T).contiguous();
+  std::vector<float> p = t.to_vector<float>();
+  for (size_t i = 0; i < p.size(); i += 2) {
+    p[i] = float((p[i] + vf.pad_x) / vf.scale);
+    p[i + 1] = float((p[i + 1] + vf.pad_y) / vf.scale);
+  }
+  return from_vector<float>(p, {T, J, 2});
+}
+
+std::string errors_json(const anim::AnimErrors& e) {
+  JsonObject o;
+  o.num("vertex", e.mean_vertex).num("mpjpe", e.mean_mpjpe).num("joint_2d_px", e.mean_joint_2d);
+  o.num("joint_2d_visible_px", e.mean_joint_2d_visible).integer("visible_joints", e.visible_joints);
+  return o.dump();
+}
+
+std::string fmt_time(double s) {
+  char b[32];
+  if (s >= 60) std::snprintf(b, sizeof b, "%dm%02ds", int(s) / 60, int(s) % 60);
+  else std::snprintf(b, sizeof b, "%.0fs", s);
+  return b;
+}
+
+}  // namespace
+
+int run_animate(int argc, char** argv) {
+  std::string input, output, video, masks, camera_file, view, tracks_file, gt_dir, raw_dir;
+  int64_t iters = 200, size = 256, vertex_tracks = 1000, max_frames = 0;
+  double fps = 0;
+  bool no_rgb = false, json = false, quiet = false;
+  uint64_t seed = 0;
+  int rc = parse_or_usage(kUsage, [&] {
+    OptionParser p("animate", argc, argv);
+    while (p.next()) {
+      if (p.is("--video")) video = p.value();
+      else if (p.is("--masks")) masks = p.value();
+      else if (p.is("--camera")) camera_file = p.value();
+      else if (p.is("--view")) view = p.choice({"front", "back", "left", "right", "front_left", "front_right", "back_left", "back_right"});
+      else if (p.is("--tracks")) tracks_file = p.value();
+      else if (p.is("--vertex-tracks")) vertex_tracks = p.int_value(0, 100000);
+      else if (p.is("--iters")) iters = p.int_value(0, 1000000);
+      else if (p.is("--size")) size = p.int_value(16, 4096);
+      else if (p.is("--frames")) max_frames = p.int_value(2, 100000);
+      else if (p.is("--fps")) {
+        fps = p.double_value();
+        if (!(fps > 0 && fps < 1000)) p.fail(str("--fps: got ", fps, ", expected a rate in (0, 1000)"));
+      } else if (p.is("--no-rgb")) no_rgb = true;
+      else if (p.is("--ground-truth")) gt_dir = p.value();
+      else if (p.is("--raw")) raw_dir = p.value();
+      else p.unknown();
+    }
+    if (p.help) return false;
+    p.expect_positional(0, 1, "one rigged GLB");
+    if (p.positional.empty() || p.output.empty() || video.empty()) p.fail("needs a rigged GLB, --video and -o");
+    if (!camera_file.empty() && !view.empty()) p.fail("--camera and --view exclude each other");
+    input = p.positional[0];
+    output = p.output;
+    if (p.seed) seed = *p.seed;
+    json = p.json;
+    quiet = p.quiet;
+    return true;
+  });
+  if (rc >= 0) return rc;
+
+  auto t0 = std::chrono::steady_clock::now();
+  auto secs = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
+  std::vector<std::string> warnings;
+
+  io::GltfModel g = io::read_gltf(input);
+  PUP_CHECK(g.has_skin(), "animate", "'", input, "': no skin: rig it first (puppeteer rig)");
+  io::FrameOptions fo;
+  fo.size = int(size);
+  fo.masks_dir = masks;
+  io::VideoFrames vf = io::read_frames(video, fo);
+  int64_t T = vf.rgb.size(0);
+  if (max_frames > 0 && max_frames < T) {
+    T = max_frames;
+    vf.rgb = narrow(vf.rgb, 0, 0, T).contiguous();
+    vf.mask = narrow(vf.mask, 0, 0, T).contiguous();
+  }
+  PUP_CHECK(T >= 2, "animate", "'", video, "': frames: got ", T, ", expected at least 2");
+
+  io::ClipCase cc;
+  const bool have_gt = !gt_dir.empty();
+  if (have_gt) {
+    io::ClipCaseOptions co;
+    co.max_frames = T;
+    cc = io::read_clip_case(gt_dir, co);
+    PUP_CHECK(cc.num_frames == T, "animate", "'", gt_dir, "': ground truth has ", cc.num_frames,
+              " frames, the video ", T);
+  }
+  Rig r = have_gt ? rig_from_case(cc, &g) : rig_from_glb(g);
+  for (const std::string& w : r.warnings) warnings.push_back(w);
+  if (fps <= 0) fps = have_gt ? cc.fps : 10.0;
+
+  anim::Camera cam;
+  std::optional<std::array<double, 3>> light;
+  if (!camera_file.empty()) {
+    anim::CameraDesc d = io::read_camera_json(camera_file);
+    cam = anim::make_camera(d);
+    light = d.light_position;
+  } else if (!view.empty()) {
+    cam = anim::named_view(view, size);
+  } else if (have_gt) {
+    cam = anim::make_camera(cc.camera);
+    light = cc.camera.light_position;
+  } else {
+    cam = anim::named_view("front", size);
+  }
+  anim::Camera eval_cam = cam;  // the ground truth's pixels are at its own image size
+  cam.width = cam.height = size;
+  if (have_gt) eval_cam.width = eval_cam.height = cc.image_size;
+  double t_read = secs();
+
+  // Frame-0 visibility and 2D tracks.
+  anim::VideoTargets vt;
+  vt.camera = cam;
+  vt.fps = fps;
+  vt.mask = vf.mask;
+  if (!no_rgb) vt.rgb = vf.rgb;
+  const int32_t J = r.rm.kin.num_joints();
+  Tensor joints0 = from_vector<double>(r.rm.kin.rest_joints, {J, 3}, DType::F32);
+  vt.joint_visible = anim::joint_visibility(r.rm.vertices, r.rm.faces, cam, joints0);
+  int64_t n_vert_tracks = 0;
+  if (!tracks_file.empty()) {
+    vt.joint_tracks = load_joint_tracks(tracks_file, T, J, vf);
+  } else {
+    Tensor vis = anim::vertex_visibility(r.rm.vertices, r.rm.faces, cam);
+    std::vector<float> vv = vis.to_vector<float>();
+    std::vector<int64_t> ids;
+    for (size_t i = 0; i < vv.size(); ++i)
+      if (vv[i] > 0) ids.push_back(int64_t(i));
+    std::mt19937_64 rng(seed);
+    std::shuffle(ids.begin(), ids.end(), rng);
+    if (int64_t(ids.size()) > vertex_tracks) ids.resize(size_t(vertex_tracks));
+    std::sort(ids.begin(), ids.end());
+    n_vert_tracks = int64_t(ids.size());
+    // Tracking runs on the frames at their own resolution (capped): LK is far more precise on
+    // the source pixels than on the optimiser's working size; tracks are then scaled down.
+    const int64_t track_size = std::clamp<int64_t>(std::max(vf.source_width, vf.source_height), size, 1024);
+    anim::Camera tcam = cam;
+    tcam.width = tcam.height = track_size;
+    std::vector<float> seeds = anim::project_points(tcam, joints0).to_vector<float>();
+    std::vector<float> rv = r.rm.vertices.to_vector<float>();
+    Tensor idt = from_vector<int64_t>(ids, {n_vert_tracks});
+    if (n_vert_tracks > 0) {
+      std::vector<float> sel;
+      for (int64_t i : ids) sel.insert(sel.end(), rv.begin() + i * 3, rv.begin() + i * 3 + 3);
+      Tensor pv = anim::project_points(tcam, from_vector<float>(sel, {n_vert_tracks, 3}));
+      std::vector<float> p = pv.to_vector<float>();
+      seeds.insert(seeds.end(), p.begin(), p.end());
+    }
+    const int64_t N = int64_t(seeds.size() / 2);
+    Tensor track_rgb = vf.rgb;
+    if (track_size != size) {
+      io::FrameOptions tf = fo;
+      tf.size = int(track_size);
+      track_rgb = narrow(io::read_frames(video, tf).rgb, 0, 0, T).contiguous();
+    }
+    anim::Tracks tr = anim::track_points(anim::to_gray(track_rgb), from_vector<float>(seeds, {N, 2}));
+    if (track_size != size) {
+      std::vector<float> p = tr.points.to_vector<float>();
+      for (float& x : p) x = float(double(x) * double(size) / double(track_size));
+      tr.points = from_vector<float>(p, tr.points.shape());
+    }
+    vt.joint_tracks = narrow(tr.points, 1, 0, J).contiguous();
+    vt.track_valid = narrow(tr.valid, 1, 0, J).contiguous();
+    if (n_vert_tracks > 0) {
+      vt.vert_tracks = narrow(tr.points, 1, J, n_vert_tracks).contiguous();
+      vt.vert_track_ids = idt;
+      vt.vert_visible = ones({n_vert_tracks});
+      vt.vert_track_valid = narrow(tr.valid, 1, J, n_vert_tracks).contiguous();
+    }
+  }
+  double t_track = secs();
+
+  anim::OptimizeOptions oo;
+  oo.iters = int(iters);
+  oo.use_rgb = !no_rgb;
+  if (light) oo.shading.light_location = *light;
+  const bool show = !quiet && !json && isatty(STDERR_FILENO);
+  auto last_draw = std::chrono::steady_clock::now() - std::chrono::seconds(1);
+  oo.progress = [&](const anim::OptimizeProgress& pr) {
+    if (!show) return true;
+    auto now = std::chrono::steady_clock::now();
+    if (pr.iter + 1 < pr.iters && now - last_draw < std::chrono::milliseconds(200)) return true;
+    last_draw = now;
+    std::string terms;
+    for (const auto& [k, v] : pr.terms) {
+      char b[64];
+      std::snprintf(b, sizeof b, " %s %.3g", k.c_str(), v);
+      terms += b;
+    }
+    std::fprintf(stderr, "\r\033[Kiter %d/%d  loss %.4g (best %.4g)%s  resets %d  left %s", pr.iter + 1, pr.iters,
+                 pr.loss, pr.best, terms.c_str(), pr.resets, fmt_time(pr.eta_s).c_str());
+    std::fflush(stderr);
+    return true;
+  };
+  anim::AnimationResult res = anim::optimize_animation(r.rm, vt, oo);
+  if (show) std::fprintf(stderr, "\n");
+  double t_opt = secs();
+
+  rig::AnimationClip clip = anim::result_to_clip(res, r.rm.kin, r.norm, fps, r.order, "animate");
+  io::GlbWriteOptions wo;
+  wo.animations = {clip};
+  wo.inputs = {input};
+  if (!camera_file.empty()) wo.inputs.push_back(camera_file);
+  if (!tracks_file.empty()) wo.inputs.push_back(tracks_file);
+  for (const std::string& f : vf.files) wo.inputs.push_back(f);
+  io::write_glb(output, r.mesh, r.skeleton, r.weights, wo);
+  if (!raw_dir.empty()) {
+    fs::create_directories(raw_dir);
+    auto wxyz = [](const Tensor& q) {
+      Tensor c = q.to(DType::F32).contiguous();
+      std::vector<float> v = c.to_vector<float>();
+      for (size_t i = 0; i + 3 < v.size(); i += 4) {
+        float w = v[i + 3];
+        v[i + 3] = v[i + 2];
+        v[i + 2] = v[i + 1];
+        v[i + 1] = v[i];
+        v[i] = w;
+      }
+      return from_vector<float>(v, c.shape());
+    };
+    std::vector<std::string> ins = wo.inputs;
+    ins.push_back(output);
+    io::write_npy((fs::path(raw_dir) / "local_quats.npy").string(), wxyz(res.local_quats), ins);
+    io::write_npy((fs::path(raw_dir) / "root_quats.npy").string(), wxyz(res.root_quats), ins);
+    io::write_npy((fs::path(raw_dir) / "root_pos.npy").string(), res.root_trans.to(DType::F32).contiguous(), ins);
+    io::write_npy((fs::path(raw_dir) / "rest_local_positions.npy").string(),
+                  anim::rest_local_positions(r.rm.kin, DType::F32), ins);
+  }
+  double t_write = secs();
+
+  anim::AnimErrors ours, rest;
+  double track_err = -1;
+  if (have_gt) {
+    auto [pv, pj] = anim::pose_result(r.rm, res);
+    anim::AnimGroundTruth gt;
+    gt.vertices = cc.vertices;
+    gt.joints = cc.joint_positions;
+    gt.joints_2d = cc.joints_2d;
+    gt.joint_visible = from_vector<uint8_t>(cc.joint_visible0, {J}).to(DType::F32);
+    ours = anim::evaluate_animation(pv, pj, gt, eval_cam);
+    // How good the 2D evidence was: tracked joints (source pixels) against the true projections.
+    std::vector<float> tj = vt.joint_tracks.to_vector<float>(), g2 = cc.joints_2d.to_vector<float>();
+    std::vector<float> tv = vt.track_valid.defined() ? vt.track_valid.to_vector<float>() : std::vector<float>();
+    double sum = 0, cnt = 0;
+    for (int64_t t = 1; t < T; ++t)
+      for (int32_t j = 0; j < J; ++j) {
+        if (!cc.joint_visible0[size_t(j)] || (!tv.empty() && tv[size_t(t * J + j)] <= 0)) continue;
+        const size_t i = size_t((t * J + j) * 2);
+        sum += std::hypot(tj[i] * vf.scale - vf.pad_x - g2[i], tj[i + 1] * vf.scale - vf.pad_y - g2[i + 1]);
+        cnt += 1;
+      }
+    track_err = cnt > 0 ? sum / cnt : -1;
+    rest = anim::evaluate_rest_pose(r.rm.vertices, joints0, gt, eval_cam);
+  }
+
+  if (json) {
+    JsonObject o;
+    o.str("input", input).str("output", output).str("video", video).integer("frames", T);
+    o.integer("vertices", r.rm.vertices.size(0)).integer("joints", J).integer("size", size);
+    o.num("fps", fps).integer("iters", res.iters_run).num("best_loss", res.best_loss).integer("best_iter", res.best_iter);
+    o.integer("resets", res.resets).integer("vertex_tracks", n_vert_tracks).boolean("rgb", !no_rgb);
+    o.str("mask_source", vf.mask_source);
+    JsonObject cal;
+    for (const auto& [k, v] : res.calibration) cal.num(k, v);
+    o.raw("calibration", cal.dump());
+    if (have_gt) {
+      JsonObject e;
+      e.str("case", cc.name).str("mode", cc.mode).raw("ours", errors_json(ours)).raw("rest", errors_json(rest));
+      e.num("joint_track_px", track_err);
+      o.raw("ground_truth", e.dump());
+    }
+    JsonObject s;
+    s.num("read", t_read, 4).num("tracking", t_track - t_read, 4).num("optimize", t_opt - t_track, 4);
+    s.num("per_iter", res.iters_run > 0 ? (t_opt - t_track) / res.iters_run : 0, 4).num("write", t_write - t_opt, 4);
+    s.num("total", secs(), 4);
+    o.raw("seconds", s.dump());
+    std::vector<std::string> ws;
+    for (const std::string& w : warnings) ws.push_back(json_quoted(w));
+    o.raw("warnings", json_array(ws));
+    std::printf("%s\n", o.dump().c_str());
+  } else {
+    std::printf("%s: %lld frames, %lld vertices, %d joints, %d iterations (best %.4g at %d) -> %s in %.1f s\n",
+                input.c_str(), (long long)T, (long long)r.rm.vertices.size(0), J, res.iters_run, res.best_loss,
+                res.best_iter, output.c_str(), secs());
+    if (have_gt) {
+      std::printf("ground truth %s: vertex error %.4f (rest %.4f), MPJPE %.4f (rest %.4f), 2D joints %.2f px (rest %.2f),"
+                  " visible %.2f px (rest %.2f); joint tracks %.2f px off\n",
+                  cc.name.c_str(), ours.mean_vertex, rest.mean_vertex, ours.mean_mpjpe, rest.mean_mpjpe,
+                  ours.mean_joint_2d, rest.mean_joint_2d, ours.mean_joint_2d_visible, rest.mean_joint_2d_visible, track_err);
+    }
+    for (const std::string& w : warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
+  }
+  return 0;
+}
+
+}  // namespace pup::cli
