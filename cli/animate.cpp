@@ -16,6 +16,7 @@
 
 #include "anim/anim_eval.h"
 #include "anim/optimize.h"
+#include "anim/preview.h"
 #include "anim/result_clip.h"
 #include "anim/track.h"
 #include "anim/visibility.h"
@@ -68,6 +69,9 @@ const char* kUsage =
     "  --frames N             use only the first N frames\n"
     "  --raw DIR              also write local_quats.npy (w,x,y,z), root_quats.npy (w,x,y,z),\n"
     "                         root_pos.npy and rest_local_positions.npy (normalised frame)\n"
+    "  --preview DIR          also write DIR/compare.png: chosen frames of the video (top of each\n"
+    "                         pair) above our render of the fitted pose, and DIR/frames.png, the\n"
+    "                         rendered animation as a contact sheet\n"
     "  --threads N            worker threads (default: all cores)\n"
     "  --seed N               vertex-track sampling seed (default 0)\n"
     "  --json                 print a JSON report on stdout\n"
@@ -283,8 +287,70 @@ std::string fmt_time(double s) {
 
 }  // namespace
 
+anim::RgbImage to_rgb_image(const Tensor& rgb_frame) {  // [S, S, 3] in [0, 1]
+  const int64_t H = rgb_frame.size(0), W = rgb_frame.size(1);
+  std::vector<float> v = rgb_frame.contiguous().to_vector<float>();
+  anim::RgbImage img(static_cast<int>(W), static_cast<int>(H));
+  for (size_t i = 0; i < v.size(); ++i) img.pixels[i] = uint8_t(std::lround(std::clamp(v[i], 0.f, 1.f) * 255.f));
+  return img;
+}
+
+void save_png(const anim::RgbImage& img, const std::string& path, const std::vector<std::string>& inputs) {
+  io::Image out = io::make_image(img.width, img.height, 3);
+  out.pixels = img.pixels;
+  io::write_png(path, out, inputs);
+}
+
+// What a user checks first: does the fitted pose sit on the video? Up to six frames spread over
+// the clip, each the video above our render of the result from the same camera.
+void write_animation_previews(const std::string& dir, const Rig& r, const anim::AnimationResult& res,
+                              const io::VideoFrames& vf, const anim::Camera& cam, int64_t T,
+                              const std::vector<std::string>& inputs) {
+  fs::create_directories(dir);
+  auto [pv, pj] = anim::pose_result(r.rm, res);
+  const int64_t V = pv.size(1);
+  std::vector<double> all = pv.to_vector<double>();
+  rig::Mesh m;
+  m.triangles.resize(size_t(r.rm.faces.size(0)));
+  std::vector<int64_t> f = r.rm.faces.to_vector<int64_t>();
+  for (size_t i = 0; i < m.triangles.size(); ++i)
+    m.triangles[i] = {int32_t(f[i * 3]), int32_t(f[i * 3 + 1]), int32_t(f[i * 3 + 2])};
+  const anim::PreviewFrame identity;  // the optimiser's frame is the camera's world
+  auto render_frame = [&](int64_t t) {
+    m.positions.resize(size_t(V));
+    for (int64_t v = 0; v < V; ++v)
+      for (int c = 0; c < 3; ++c) m.positions[size_t(v)][size_t(c)] = float(all[size_t((t * V + v) * 3 + c)]);
+    return anim::render_mesh(m, cam, identity).image;
+  };
+  const int64_t shown = std::min<int64_t>(T, 6);
+  std::vector<anim::RgbImage> tiles;
+  std::vector<std::string> labels;
+  std::vector<anim::RgbImage> cols;
+  for (int64_t k = 0; k < shown; ++k) {
+    const int64_t t = shown == 1 ? 0 : k * (T - 1) / (shown - 1);
+    anim::RgbImage video = to_rgb_image(select(vf.rgb, 0, t)), ours = render_frame(t);
+    anim::RgbImage pair(video.width, video.height * 2 + 2);
+    for (int y = 0; y < video.height; ++y)
+      for (int x = 0; x < video.width; ++x) {
+        pair.set(y, x, video.get(y, x));
+        pair.set(y + video.height + 2, x, ours.get(y, x));
+      }
+    tiles.push_back(std::move(pair));
+    labels.push_back("F" + std::to_string(t));
+  }
+  save_png(anim::contact_sheet(tiles, int(shown), labels), (fs::path(dir) / "compare.png").string(), inputs);
+  std::vector<anim::RgbImage> frames;
+  std::vector<std::string> flabels;
+  const int64_t step = std::max<int64_t>(1, T / 24);  // at most ~24 tiles
+  for (int64_t t = 0; t < T; t += step) {
+    frames.push_back(render_frame(t));
+    flabels.push_back(std::to_string(t));
+  }
+  save_png(anim::contact_sheet(frames, 0, flabels), (fs::path(dir) / "frames.png").string(), inputs);
+}
+
 int run_animate(int argc, char** argv) {
-  std::string input, output, video, masks, camera_file, view, tracks_file, gt_dir, raw_dir;
+  std::string input, output, video, masks, camera_file, view, tracks_file, gt_dir, raw_dir, preview_dir;
   int64_t iters = 200, size = 256, vertex_tracks = 1000, max_frames = 0;
   double fps = 0;
   bool no_rgb = false, json = false, quiet = false;
@@ -307,6 +373,7 @@ int run_animate(int argc, char** argv) {
       } else if (p.is("--no-rgb")) no_rgb = true;
       else if (p.is("--ground-truth")) gt_dir = p.value();
       else if (p.is("--raw")) raw_dir = p.value();
+      else if (p.is("--preview")) preview_dir = p.value();
       else p.unknown();
     }
     if (p.help) return false;
@@ -489,6 +556,11 @@ int run_animate(int argc, char** argv) {
     io::write_npy((fs::path(raw_dir) / "root_pos.npy").string(), res.root_trans.to(DType::F32).contiguous(), ins);
     io::write_npy((fs::path(raw_dir) / "rest_local_positions.npy").string(),
                   anim::rest_local_positions(r.rm.kin, DType::F32), ins);
+  }
+  if (!preview_dir.empty()) {
+    std::vector<std::string> ins = wo.inputs;
+    ins.push_back(output);
+    write_animation_previews(preview_dir, r, res, vf, cam, T, ins);
   }
   double t_write = secs();
 

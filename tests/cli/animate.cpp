@@ -13,6 +13,7 @@
 #include "fixtures.h"
 #include "io/frames.h"
 #include "io/gltf.h"
+#include "io/image.h"
 #include "rig/animation.h"
 
 using namespace pup;
@@ -94,10 +95,12 @@ TEST_CASE("cli.animate: a short Penguin clip beats the rest pose and exports a v
     fs::copy_file(src / "frames" / f, frames / f, fs::copy_options::overwrite_existing);
     fs::copy_file(src / "masks" / m, masks / m, fs::copy_options::overwrite_existing);
   }
-  const fs::path out = test::scratch("animate", "penguin_anim.glb"), raw = test::scratch("animate", "raw");
+  const fs::path out = test::scratch("animate", "penguin_anim.glb"), raw = test::scratch("animate", "raw"),
+                 prev = test::scratch("animate", "preview");
   auto r = test::puppeteer("animate " + q(fs::path(test::shared_dir()) / "assets/Penguin/Penguin.glb") + " --video " +
                            q(frames) + " --masks " + q(masks) + " --ground-truth " + q(src) +
-                           " --no-rgb --size 96 --iters 30 --threads 2 --json --raw " + q(raw) + " -o " + q(out));
+                           " --no-rgb --size 96 --iters 30 --threads 2 --json --raw " + q(raw) + " --preview " + q(prev) +
+                           " -o " + q(out));
   INFO(r.out);
   REQUIRE(r.code == 0);
   const double ours_v = json_number(r.out, "ours", "vertex"), rest_v = json_number(r.out, "rest", "vertex");
@@ -134,6 +137,18 @@ TEST_CASE("cli.animate: a short Penguin clip beats the rest pose and exports a v
   Tensor lq = io::read_npy((raw / "local_quats.npy").string());
   CHECK(lq.shape() == Shape{6, 24, 4});
   CHECK(lq.at({0, 3, 0}) == Approx(1.0).margin(1e-6));  // w first, identity at frame 0
+
+  // Previews: six video/render pairs side by side, and the rendered frames; the render of the
+  // fitted pose is not blank (grey mesh pixels where the penguin is).
+  io::Image cmp = io::read_image((prev / "compare.png").string());
+  CHECK(cmp.width == 2 + 6 * (96 + 2));  // 2-pixel gutters around the tiles
+  CHECK(cmp.height == 2 + (2 * 96 + 2) + 2);
+  int64_t mesh_px = 0;
+  for (int y = 2 + 96 + 2; y < cmp.height - 2; ++y)
+    for (int x = 2; x < 2 + 96; ++x)
+      if (cmp.at(y, x, 0) < 200 && cmp.at(y, x, 0) == cmp.at(y, x, 2)) ++mesh_px;
+  CHECK(mesh_px > 300);
+  CHECK(fs::exists(prev / "frames.png"));
 
   // The output never replaces an input.
   r = test::puppeteer("animate " + q(out) + " --video " + q(frames) + " --masks " + q(masks) +
