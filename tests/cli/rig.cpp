@@ -78,7 +78,7 @@ TEST_CASE("cli.rig: usage errors exit 1, bad input exits 2, the input is never o
 }
 
 TEST_CASE("cli.demo: the engine demo trains and exits 0") {
-  Run r = puppeteer("demo --steps 60");
+  Run r = puppeteer("demo --engine --steps 60");
   INFO(r.out);
   CHECK(r.code == 0);
   CHECK(r.out.find("loss") != std::string::npos);
