@@ -101,8 +101,8 @@ if(PUP_BUILD_TESTS)
       PUP_SHARED_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../shared"
       PUP_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}"
       PUP_BINARY_DIR="${CMAKE_BINARY_DIR}")
-    if(_area STREQUAL "cli")
-      add_dependencies(${_target} puppeteer)  # the cli tests run the real binary
+    if(_area STREQUAL "cli" OR _area STREQUAL "reliability")
+      add_dependencies(${_target} puppeteer)  # these tests run the real binary
     endif()
     catch_discover_tests(${_target} PROPERTIES SKIP_RETURN_CODE 4)
   endforeach()

@@ -1,6 +1,7 @@
 #include "io/atomic_file.h"
 
 #include <fcntl.h>
+#include <signal.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -77,6 +78,44 @@ class SinkBuf final : public std::streambuf {
   ByteSink& sink_;
 };
 
+// The live temporaries, readable from a signal handler: fixed storage (no allocation), a slot is
+// published by its state flag only after its path is complete. A path too long for a slot is
+// simply not registered (exception cleanup still covers it).
+constexpr int kSlots = 64;
+constexpr size_t kPathMax = 4096;
+struct TempSlot {
+  std::atomic<int> state{0};  // 0 free, 1 being filled, 2 live
+  char path[kPathMax];
+};
+TempSlot g_slots[kSlots];
+
+int register_temp(const std::string& path) {
+  if (path.size() >= kPathMax) return -1;
+  for (int i = 0; i < kSlots; ++i) {
+    int expected = 0;
+    if (!g_slots[i].state.compare_exchange_strong(expected, 1)) continue;
+    std::memcpy(g_slots[i].path, path.c_str(), path.size() + 1);
+    g_slots[i].state.store(2);
+    return i;
+  }
+  return -1;
+}
+
+void unregister_temp(int slot) {
+  if (slot >= 0) g_slots[slot].state.store(0);
+}
+
+// A slot released after its rename may still be unlinked by a handler racing with it: that
+// unlink finds no file (the name is unique to this process and call) and does nothing.
+void on_interrupt(int sig) {
+  int saved = errno;
+  for (TempSlot& s : g_slots)
+    if (s.state.load() == 2) ::unlink(s.path);
+  errno = saved;
+  ::signal(sig, SIG_DFL);
+  ::raise(sig);
+}
+
 std::string temp_name(const std::filesystem::path& target) {
   static std::atomic<uint64_t> counter{0};
   std::string name = ".";  // appended piecewise: GCC 12 warns falsely on "." + std::string
@@ -106,11 +145,19 @@ void write_file_atomic(const std::string& path, const std::function<void(ByteSin
   if (target.parent_path().empty()) target = std::filesystem::path(".") / target;
 
   std::string tmp;
-  int fd = -1;
+  int fd = -1, slot = -1;
   for (int attempt = 0; attempt < 100 && fd < 0; ++attempt) {
     tmp = temp_name(target);
+    // Registered before it exists, so no instant passes where a signal would orphan it.
+    slot = register_temp(tmp);
     fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
-    if (fd < 0 && errno != EEXIST) break;
+    if (fd < 0) {
+      int e = errno;
+      unregister_temp(slot);
+      slot = -1;
+      errno = e;
+      if (e != EEXIST) break;
+    }
   }
   PUP_CHECK(fd >= 0, kWhere, "cannot create a temporary file next to '", path, "': ", errno_str());
 
@@ -127,9 +174,11 @@ void write_file_atomic(const std::string& path, const std::function<void(ByteSin
     PUP_CHECK(rc == 0, kWhere, "closing '", path, "' failed: ", errno_str());
     PUP_CHECK(::rename(tmp.c_str(), path.c_str()) == 0, kWhere, "cannot rename the temporary file to '",
               path, "': ", errno_str());
+    unregister_temp(slot);
   } catch (...) {
     if (fd >= 0) ::close(fd);
     ::unlink(tmp.c_str());
+    unregister_temp(slot);
     throw;
   }
   // Makes the rename itself durable; best effort (some filesystems refuse fsync on directories).
@@ -138,6 +187,27 @@ void write_file_atomic(const std::string& path, const std::function<void(ByteSin
     ::fsync(dfd);
     ::close(dfd);
   }
+}
+
+void install_interrupt_handlers() {
+  struct sigaction sa;
+  std::memset(&sa, 0, sizeof sa);
+  sa.sa_handler = on_interrupt;
+  sigemptyset(&sa.sa_mask);
+  // The other interrupt signals wait while one handler runs, so cleanup is not re-entered.
+  for (int sig : {SIGINT, SIGTERM, SIGHUP}) sigaddset(&sa.sa_mask, sig);
+  for (int sig : {SIGINT, SIGTERM, SIGHUP}) {
+    struct sigaction old;
+    // A signal the parent told us to ignore (nohup, background jobs) stays ignored.
+    if (::sigaction(sig, nullptr, &old) == 0 && old.sa_handler == SIG_IGN) continue;
+    ::sigaction(sig, &sa, nullptr);
+  }
+}
+
+int live_temp_files() {
+  int n = 0;
+  for (const TempSlot& s : g_slots) n += s.state.load() == 2;
+  return n;
 }
 
 void write_file_atomic(const std::string& path, std::string_view bytes, const AtomicWriteOptions& opts) {

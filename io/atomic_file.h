@@ -37,4 +37,14 @@ void write_text_atomic(const std::string& path, const std::function<void(std::os
 // True when both paths exist and name the same file (device + inode).
 bool same_file(const std::string& a, const std::string& b);
 
+// SIGINT, SIGTERM and SIGHUP handlers that unlink every temporary file a write_file_atomic call
+// still has open, then re-raise the signal with its default action, so an interrupted run dies by
+// that signal (a non-zero status) leaving neither a partial output nor a temporary behind.
+// Destinations are only ever replaced by rename, so they hold the old or the new content. Call
+// once, early in main; calling again is harmless.
+void install_interrupt_handlers();
+
+// How many temporaries are open right now (tests).
+int live_temp_files();
+
 }  // namespace pup::io

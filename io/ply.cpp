@@ -230,6 +230,7 @@ rig::Mesh read_ply(const std::string& path) {
     if (is_face) PUP_CHECK(ilist >= 0, kPly, "'", path, "': face element has no vertex_indices list");
     std::vector<double> vals(el.props.size());
     std::vector<int64_t> poly;
+    if (el.props.empty()) continue;  // no bytes per item: any count is read instantly, not looped over
     for (uint64_t k = 0; k < el.count; ++k) {
       for (size_t pi = 0; pi < el.props.size(); ++pi) {
         const Property& p = el.props[pi];
@@ -245,7 +246,11 @@ rig::Mesh read_ply(const std::string& path) {
         if (keep) poly.clear();
         for (int64_t c = 0; c < int64_t(cnt); ++c) {
           double v = body.read(p.type, "list item");
-          if (keep) poly.push_back(int64_t(v));
+          if (!keep) continue;
+          // Float-typed index lists exist; converting a huge or NaN value to int64 is undefined.
+          PUP_CHECK(v == std::floor(v) && std::abs(v) < 9e18, kPly, "'", path, "' ", where0, ": face ", k,
+                    " vertex index: got ", v, ", expected an integer");
+          poly.push_back(int64_t(v));
         }
         if (keep) {
           PUP_CHECK(poly.size() >= 3, kPly, "'", path, "' ", where0, ": face ", k, " has ", poly.size(),
