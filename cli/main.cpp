@@ -6,6 +6,7 @@
 #include "cli/commands.h"
 #include "core/error.h"
 #include "core/kernels/omp_wait.h"
+#include "io/atomic_file.h"
 
 namespace {
 
@@ -40,6 +41,7 @@ int usage(FILE* out) {
 
 int main(int argc, char** argv) {
   pup::kernels::prefer_passive_omp_wait(argv);
+  pup::io::install_interrupt_handlers();  // an interrupted run leaves no temporary or partial output
   if (argc < 2) return usage(stderr);
   if (!std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h")) return usage(stdout);
   for (const Command& c : kCommands) {
