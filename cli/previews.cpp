@@ -25,6 +25,13 @@ std::string file_safe(const std::string& name) {
 
 }  // namespace
 
+bool preview_option(OptionParser& p, PreviewRequest& req) {
+  if (p.is("--preview")) req.dir = p.value();
+  else if (p.is("--preview-joints")) req.joints = p.list_value();
+  else return false;
+  return true;
+}
+
 std::vector<std::string> write_previews(const PreviewRequest& req, const rig::Mesh& mesh, const rig::Skeleton& s,
                                         const rig::SkinWeights* weights, const std::string& where) {
   std::vector<std::string> written;

@@ -5,6 +5,7 @@
 #include <string>
 #include <vector>
 
+#include "cli/options.h"
 #include "rig/mesh.h"
 #include "rig/skeleton.h"
 
@@ -16,6 +17,9 @@ struct PreviewRequest {
   int size = 512;
   std::vector<std::string> inputs;  // files the previews must not replace
 };
+
+// Consumes --preview DIR and --preview-joints a,b when they are the parser's current option.
+bool preview_option(OptionParser& p, PreviewRequest& req);
 
 // The paths written, in order. Throws pup::Error (exit 2) for a joint name the skeleton lacks.
 std::vector<std::string> write_previews(const PreviewRequest& req, const rig::Mesh& mesh, const rig::Skeleton& s,

@@ -103,11 +103,7 @@ int run_rig(int argc, char** argv) {
         nsk.resolution = nskin.resolution = p.int_value(1);
       } else if (p.is("--precision")) {
         precision = nn::parse_precision(p.choice({"f32", "bf16", "int8"}));
-      } else if (p.is("--preview")) {
-        preview.dir = p.value();
-      } else if (p.is("--preview-joints")) {
-        preview.joints = p.list_value();
-      } else {
+      } else if (!preview_option(p, preview)) {
         p.unknown();
       }
     }

@@ -70,9 +70,7 @@ int run_skeleton(int argc, char** argv) {
         opts.resolution = p.int_value(1);
       } else if (p.is("--precision")) {
         precision = nn::parse_precision(p.choice({"f32", "bf16", "int8"}));
-      } else if (p.is("--preview")) {
-        preview.dir = p.value();
-      } else {
+      } else if (!preview_option(p, preview)) {
         p.unknown();
       }
     }
