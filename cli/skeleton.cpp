@@ -1,4 +1,5 @@
-// `puppeteer skeleton <mesh> --weights <ckpt> -o <out.txt|out.glb>`: SkeletonGPT on a mesh.
+// `puppeteer skeleton <mesh> [--weights <ckpt>] -o <out.txt|out.glb>`: SkeletonGPT on a mesh, or the
+// geometric skeleton (curve skeleton of the volume) when no checkpoint is given.
 #include <omp.h>
 
 #include <chrono>
@@ -15,6 +16,7 @@
 #include "io/gltf.h"
 #include "io/mesh_io.h"
 #include "io/rig_txt.h"
+#include "rig/geometric_skeleton.h"
 #include "rig/neural_rig.h"
 
 namespace pup::cli {
@@ -22,13 +24,16 @@ namespace pup::cli {
 namespace {
 
 const char* kUsage =
-    "usage: puppeteer skeleton <mesh> --weights <checkpoint> -o <out.txt|out.glb> [options]\n"
+    "usage: puppeteer skeleton <mesh> [--weights <checkpoint>] -o <out.txt|out.glb> [options]\n"
     "\n"
-    "Generates a skeleton with a SkeletonGPT checkpoint (.pth or safetensors) and writes it as\n"
-    "RigNet txt (.txt) or as a GLB skinned rigidly to the nearest joint (.glb).\n"
+    "Generates a skeleton with a SkeletonGPT checkpoint (.pth or safetensors), or without one with\n"
+    "the geometric rigger (a curve skeleton of the volume), and writes it as RigNet txt (.txt) or as\n"
+    "a GLB skinned rigidly to the nearest joint (.glb).\n"
     "\n"
     "options:\n"
-    "  --weights FILE         skeleton checkpoint (required)\n"
+    "  --weights FILE         skeleton checkpoint (default: none, the geometric skeleton)\n"
+    "  --joints N             geometric: target joint count (default: automatic)\n"
+    "  --detail low|medium|high  geometric: joint density when --joints is not given\n"
     "  -o, --output FILE      .txt or .glb to write (required; never one of the inputs)\n"
     "  --mode constrained|greedy|sample  token choice (default constrained)\n"
     "  --seed N               point sampling and sample-mode draws (default 0)\n"
@@ -51,6 +56,7 @@ bool ends_with(const std::string& s, const std::string& e) {
 int run_skeleton(int argc, char** argv) {
   std::string input, output, weights;
   rig::SkeletonOptions opts;
+  rig::GeometricSkeletonOptions geo;
   PreviewRequest preview;
   nn::Precision precision = nn::Precision::F32;
   bool json = false, quiet = false;
@@ -64,6 +70,13 @@ int run_skeleton(int argc, char** argv) {
         opts.mode = m == "greedy" ? rig::DecodeMode::Greedy
                     : m == "sample" ? rig::DecodeMode::Sample
                                     : rig::DecodeMode::Constrained;
+      } else if (p.is("--joints")) {
+        geo.joints = int(p.int_value(1, 100000));
+      } else if (p.is("--detail")) {
+        const std::string d = p.choice({"low", "medium", "high"});
+        geo.detail = d == "low"    ? rig::GeometricSkeletonOptions::Detail::Low
+                     : d == "high" ? rig::GeometricSkeletonOptions::Detail::High
+                                   : rig::GeometricSkeletonOptions::Detail::Medium;
       } else if (p.is("--points")) {
         opts.num_points = p.int_value(1);
       } else if (p.is("--resolution")) {
@@ -76,7 +89,7 @@ int run_skeleton(int argc, char** argv) {
     }
     if (p.help) return false;
     p.expect_positional(0, 1, "one input mesh");
-    if (p.positional.empty() || p.output.empty() || weights.empty()) p.fail("needs a mesh, --weights and -o");
+    if (p.positional.empty() || p.output.empty()) p.fail("needs a mesh and -o");
     input = p.positional[0];
     output = p.output;
     if (p.seed) opts.seed = *p.seed;
@@ -93,17 +106,28 @@ int run_skeleton(int argc, char** argv) {
   Progress progress(!quiet && !json);
   rig::Mesh mesh = io::read_mesh(input);
   rig::validate(mesh);
-  SkeletonModel m = load_skeleton_model(weights, "skeleton", precision);
+  const bool neural = !weights.empty();
+  SkeletonModel m;
+  m.variant = "geometric";
+  if (neural) m = load_skeleton_model(weights, "skeleton", precision);
   for (const std::string& w : m.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
   double t_load = secs();
 
-  opts.progress = [&](const std::string& stage, float f) { progress.update(stage, f); };
-  rig::SkeletonResult r = rig::generate_skeleton_full(mesh, *m.model, opts);
+  rig::SkeletonResult r;
+  if (neural) {
+    opts.progress = [&](const std::string& stage, float f) { progress.update(stage, f); };
+    r = rig::generate_skeleton_full(mesh, *m.model, opts);
+  } else {
+    geo.progress = [&](float f) { progress.update("skeleton", f); };
+    r.skeleton = rig::geometric_skeleton(mesh, geo);
+  }
   double t_gen = secs();
+  std::vector<std::string> inputs{input};
+  if (neural) inputs.push_back(weights);
 
   if (ends_with(output, ".txt")) {
     io::RigTxtWriteOptions o;
-    o.inputs = {input, weights};
+    o.inputs = inputs;
     io::write_rig_txt(output, r.skeleton, nullptr, o);
   } else {
     // No weights: write_glb binds every vertex to its nearest joint.
@@ -112,17 +136,19 @@ int run_skeleton(int argc, char** argv) {
     none.num_joints = r.skeleton.num_joints();
     none.w.assign(size_t(none.num_vertices) * size_t(none.num_joints), 0.0f);
     io::GlbWriteOptions o;
-    o.inputs = {input, weights};
+    o.inputs = inputs;
     io::write_glb(output, mesh, r.skeleton, none, o);
   }
-  preview.inputs = {input, weights, output};
+  preview.inputs = inputs;
+  preview.inputs.push_back(output);
   write_previews(preview, mesh, r.skeleton, nullptr, "skeleton");
   progress.done();
   double t_total = secs();
   if (json) {
-    std::printf("{\"input\":\"%s\",\"output\":\"%s\",\"method\":\"neural\",\"precision\":\"%s\",\"variant\":\"%s\",\"joints\":%d,"
+    std::printf("{\"input\":\"%s\",\"output\":\"%s\",\"method\":\"%s\",\"precision\":\"%s\",\"variant\":\"%s\",\"joints\":%d,"
                 "\"tokens\":%zu,\"eos\":%s,\"seconds\":{\"load\":%.3f,\"skeleton\":%.3f,\"total\":%.3f}}\n",
-                json_string(input).c_str(), json_string(output).c_str(), nn::precision_name(precision), m.variant.c_str(), r.skeleton.num_joints(),
+                json_string(input).c_str(), json_string(output).c_str(), neural ? "neural" : "geometric",
+                nn::precision_name(precision), m.variant.c_str(), r.skeleton.num_joints(),
                 r.decode.tokens.size(), r.decode.ended_with_eos ? "true" : "false", t_load, t_gen - t_load, t_total);
   } else {
     std::printf("%s -> %d joints (%s), wrote %s in %.2f s\n", input.c_str(), r.skeleton.num_joints(),

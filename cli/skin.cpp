@@ -1,5 +1,5 @@
-// `puppeteer skin <mesh> --skeleton <rig.txt|rigged.glb> --weights <ckpt> -o <out.glb>`: the
-// skinning network on a given skeleton.
+// `puppeteer skin <mesh> --skeleton <rig.txt|rigged.glb> [--weights <ckpt>] -o <out.glb>`: the
+// skinning network on a given skeleton, or bone heat when no checkpoint is given.
 #include <omp.h>
 
 #include <chrono>
@@ -16,6 +16,7 @@
 #include "io/gltf.h"
 #include "io/mesh_io.h"
 #include "io/rig_txt.h"
+#include "rig/bone_heat.h"
 #include "rig/neural_rig.h"
 
 namespace pup::cli {
@@ -23,14 +24,15 @@ namespace pup::cli {
 namespace {
 
 const char* kUsage =
-    "usage: puppeteer skin <mesh> --skeleton <rig.txt|rigged.glb> --weights <checkpoint> -o <out.glb> [options]\n"
+    "usage: puppeteer skin <mesh> --skeleton <rig.txt|rigged.glb> [--weights <checkpoint>] -o <out.glb> [options]\n"
     "\n"
-    "Predicts skinning weights for a skeleton with a skinning checkpoint (.pth or safetensors) and\n"
-    "writes the rigged GLB.\n"
+    "Predicts skinning weights for a given skeleton (its joint names and order are kept) with a\n"
+    "skinning checkpoint (.pth or safetensors), or without one by bone heat (Baran & Popovic, as\n"
+    "Blender's automatic weights), and writes the rigged GLB.\n"
     "\n"
     "options:\n"
     "  --skeleton FILE        RigNet txt or a skinned glTF/GLB holding the skeleton (required)\n"
-    "  --weights FILE         skinning checkpoint (required)\n"
+    "  --weights FILE         skinning checkpoint (default: none, bone heat)\n"
     "  -o, --output FILE      GLB to write (required; never one of the inputs)\n"
     "  --rig-txt FILE         also write the rig with its skin lines as RigNet txt\n"
     "  --no-post-filter       skip the 1-ring smoothing of the weights\n"
@@ -90,8 +92,8 @@ int run_skin(int argc, char** argv) {
     }
     if (p.help) return false;
     p.expect_positional(0, 1, "one input mesh");
-    if (p.positional.empty() || p.output.empty() || weights.empty() || skeleton_file.empty())
-      p.fail("needs a mesh, --skeleton, --weights and -o");
+    if (p.positional.empty() || p.output.empty() || skeleton_file.empty())
+      p.fail("needs a mesh, --skeleton and -o");
     input = p.positional[0];
     output = p.output;
     if (p.seed) opts.seed = *p.seed;
@@ -107,31 +109,47 @@ int run_skin(int argc, char** argv) {
   rig::Mesh mesh = io::read_mesh(input);
   rig::validate(mesh);
   rig::Skeleton skeleton = read_skeleton_file(skeleton_file, "skin");
-  SkinModel m = load_skin_model(weights, "skin", precision);
-  for (const std::string& w : m.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
+  const bool neural = !weights.empty();
+  SkinModel m;
+  m.variant = "bone heat";
+  if (neural) m = load_skin_model(weights, "skin", precision);
   double t_load = secs();
 
-  opts.progress = [&](const std::string& stage, float f) { progress.update(stage, f); };
-  rig::SkinWeights w = rig::predict_skin(mesh, skeleton, *m.model, opts);
+  rig::SkinWeights w;
+  if (neural) {
+    opts.progress = [&](const std::string& stage, float f) { progress.update(stage, f); };
+    w = rig::predict_skin(mesh, skeleton, *m.model, opts);
+  } else {
+    progress.update("bone heat", 0);
+    rig::BoneHeatReport report;
+    w = rig::bone_heat(mesh, skeleton, rig::BoneHeatOptions{}, &report);
+    m.warnings.insert(m.warnings.end(), report.warnings.begin(), report.warnings.end());
+    progress.update("bone heat", 1);
+  }
+  for (const std::string& warning : m.warnings) std::fprintf(stderr, "warning: %s\n", warning.c_str());
   double t_skin = secs();
 
+  std::vector<std::string> inputs{input, skeleton_file};
+  if (neural) inputs.push_back(weights);
   io::GlbWriteOptions glb;
-  glb.inputs = {input, weights, skeleton_file};
+  glb.inputs = inputs;
   io::write_glb(output, mesh, skeleton, w, glb);
   if (!rig_txt.empty()) {
     io::RigTxtWriteOptions o;
-    o.inputs = {input, weights, skeleton_file, output};
+    o.inputs = inputs;
+    o.inputs.push_back(output);
     io::write_rig_txt(rig_txt, skeleton, &w, o);
   }
-  preview.inputs = {input, weights, skeleton_file, output};
+  preview.inputs = inputs;
+  preview.inputs.push_back(output);
   write_previews(preview, mesh, skeleton, &w, "skin");
   progress.done();
   double t_total = secs();
   if (json) {
-    std::printf("{\"input\":\"%s\",\"output\":\"%s\",\"method\":\"neural\",\"precision\":\"%s\",\"variant\":\"%s\",\"vertices\":%lld,"
+    std::printf("{\"input\":\"%s\",\"output\":\"%s\",\"method\":\"%s\",\"precision\":\"%s\",\"variant\":\"%s\",\"vertices\":%lld,"
                 "\"joints\":%d,\"seconds\":{\"load\":%.3f,\"skinning\":%.3f,\"total\":%.3f}}\n",
-                json_string(input).c_str(), json_string(output).c_str(), nn::precision_name(precision), m.variant.c_str(),
-                (long long)mesh.num_vertices(), skeleton.num_joints(), t_load, t_skin - t_load, t_total);
+                json_string(input).c_str(), json_string(output).c_str(), neural ? "neural" : "geometric",
+                nn::precision_name(precision), m.variant.c_str(), (long long)mesh.num_vertices(), skeleton.num_joints(), t_load, t_skin - t_load, t_total);
   } else {
     std::printf("%s: %lld vertices, %d joints (%s), wrote %s in %.2f s\n", input.c_str(),
                 (long long)mesh.num_vertices(), skeleton.num_joints(), m.variant.c_str(), output.c_str(), t_total);

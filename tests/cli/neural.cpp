@@ -76,7 +76,7 @@ TEST_CASE("cli.neural: rig with both checkpoints runs the neural method and repo
 TEST_CASE("cli.neural: usage errors exit 1, bad weights exit 2 naming the file") {
   REQUIRE_SHARED_OR_SKIP("fixtures/skinning_tiny");
   fs::path out = scratch("x.txt");
-  CHECK(puppeteer("skeleton " + q(kCrow) + " -o " + q(out.string())).code == 1);  // no --weights
+  CHECK(puppeteer("skeleton " + q(kCrow)).code == 1);  // no -o (without --weights it is the geometric skeleton)
   CHECK(puppeteer("skeleton " + q(kCrow) + " --weights " + q(skin_w()) + " -o out.obj").code == 1);
   CHECK(puppeteer("skeleton " + q(kCrow) + " --weights w --seed abc -o " + q(out.string())).code == 1);
   CHECK(puppeteer("skin " + q(kCrow) + " --weights " + q(skin_w()) + " -o x.glb").code == 1);  // no --skeleton
