@@ -10,6 +10,7 @@
 #include <unordered_map>
 
 #include "cli/commands.h"
+#include "cli/eval_animation.h"
 #include "cli/json_writer.h"
 #include "cli/options.h"
 #include "core/error.h"
@@ -28,6 +29,7 @@ namespace fs = std::filesystem;
 const char* kUsage =
     "usage: puppeteer eval <pred.glb|pred.txt> --ref <artist.glb> [options]\n"
     "       puppeteer eval --geometric-table <assets-dir> [--rotations N] [options]\n"
+    "       puppeteer eval <animated.glb> --ground-truth <case-dir> [--clip NAME] [options]\n"
     "\n"
     "The first form scores a predicted rig against an artist-rigged glTF: CD-J2J, CD-J2B and CD-B2B\n"
     "(x100, in the reference's normalised frame: bbox centre 0, longest side 1; the reference keeps\n"
@@ -39,9 +41,16 @@ const char* kUsage =
     "our skeleton against the artist's, and our bone heat given the artist's skeleton against the\n"
     "artist's weights; it prints one markdown table row per asset and the means.\n"
     "\n"
+    "The third form scores an animated GLB against a reference clip (../shared/clips format): mean\n"
+    "per-vertex error and MPJPE in the clip's normalised frame and the 2D joint error in its pixels,\n"
+    "averaged over frames 1..T-1, next to the rest-pose baseline. The GLB must hold the clip's mesh in\n"
+    "its vertex order (as `animate --ground-truth` writes it, or rigged from the same asset).\n"
+    "\n"
     "options:\n"
     "  --ref FILE             artist-rigged glTF/GLB (first form)\n"
     "  --geometric-table DIR  the table (second form)\n"
+    "  --ground-truth DIR     a reference clip folder (third form)\n"
+    "  --clip NAME            third form: the GLB's clip to score (default the first)\n"
     "  --assets A,B           only these sub-folders of DIR\n"
     "  --rotations N          also rig each asset under N random rotations and report the CD-J2J spread\n"
     "  --detail low|medium|high  geometric skeleton density (default medium)\n"
@@ -442,7 +451,7 @@ int geometric_table(const std::string& dir, const std::vector<std::string>& only
 }  // namespace
 
 int run_eval(int argc, char** argv) {
-  std::string pred, ref, table;
+  std::string pred, ref, table, truth, clip;
   std::vector<std::string> only;
   int rotations = 0;
   uint64_t seed = 0;
@@ -454,6 +463,10 @@ int run_eval(int argc, char** argv) {
     while (p.next()) {
       if (p.is("--ref")) {
         ref = p.value();
+      } else if (p.is("--ground-truth")) {
+        truth = p.value();
+      } else if (p.is("--clip")) {
+        clip = p.value();
       } else if (p.is("--geometric-table")) {
         table = p.value();
       } else if (p.is("--assets")) {
@@ -477,9 +490,13 @@ int run_eval(int argc, char** argv) {
     if (!table.empty()) {
       p.expect_positional(0, 0, "no positional argument with --geometric-table");
       if (!ref.empty()) p.fail("--ref and --geometric-table are two different forms");
+    } else if (!truth.empty()) {
+      p.expect_positional(1, 1, "one animated GLB");
+      if (!ref.empty()) p.fail("--ref and --ground-truth are two different forms");
+      pred = p.positional[0];
     } else {
       p.expect_positional(1, 1, "one predicted rig (.glb/.gltf or rig .txt)");
-      if (ref.empty()) p.fail("needs --ref <artist.glb>");
+      if (ref.empty()) p.fail("needs --ref <artist.glb> (or --ground-truth <case> for an animation)");
       if (rotations > 0) p.fail("--rotations goes with --geometric-table");
       pred = p.positional[0];
     }
@@ -487,6 +504,7 @@ int run_eval(int argc, char** argv) {
   });
   if (rc >= 0) return rc;
   if (!table.empty()) return geometric_table(table, only, rotations, seed, gopt, dopt, json);
+  if (!truth.empty()) return eval_animation(pred, truth, clip, json);
   return eval_pair(pred, ref, json, dopt);
 }
 

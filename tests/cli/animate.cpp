@@ -138,6 +138,15 @@ TEST_CASE("cli.animate: a short Penguin clip beats the rest pose and exports a v
   CHECK(lq.shape() == Shape{6, 24, 4});
   CHECK(lq.at({0, 3, 0}) == Approx(1.0).margin(1e-6));  // w first, identity at frame 0
 
+  // `eval --ground-truth` scores the exported GLB itself: the same errors as the run reported.
+  auto ev = test::puppeteer("eval " + q(out) + " --ground-truth " + q(src) + " --json");
+  INFO(ev.out);
+  REQUIRE(ev.code == 0);
+  CHECK(json_number(ev.out, "ours", "vertex") == Approx(ours_v).margin(1e-4));
+  CHECK(json_number(ev.out, "rest", "vertex") == Approx(rest_v).margin(1e-4));
+  CHECK(json_number(ev.out, "ours", "joint_2d_px") == Approx(ours_2d).margin(0.02));
+  CHECK(test::puppeteer("eval " + q(fs::path(test::shared_dir()) / "assets/Fox/Fox.glb") + " --ground-truth " + q(src)).code == 2);
+
   // Previews: six video/render pairs side by side, and the rendered frames; the render of the
   // fitted pose is not blank (grey mesh pixels where the penguin is).
   io::Image cmp = io::read_image((prev / "compare.png").string());
