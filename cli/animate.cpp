@@ -24,6 +24,7 @@
 #include "cli/json_writer.h"
 #include "cli/options.h"
 #include "core/error.h"
+#include "core/ops/index.h"
 #include "core/ops/view.h"
 #include "io/camera_json.h"
 #include "io/clip_case.h"
@@ -69,6 +70,10 @@ const char* kUsage =
     "  --frames N             use only the first N frames\n"
     "  --raw DIR              also write local_quats.npy (w,x,y,z), root_quats.npy (w,x,y,z),\n"
     "                         root_pos.npy and rest_local_positions.npy (normalised frame)\n"
+    "  --flow DIR             optional optical flow: T-1 Middlebury .flo files (frame t -> t+1, source\n"
+    "                         pixels, sorted by name), resampled to the working size\n"
+    "  --depth FILE           optional relative depth per frame: a [T, H, W] .npy at the frames' size\n"
+    "                         (e.g. a monocular depth net's inverse-depth output)\n"
     "  --preview DIR          also write DIR/compare.png: chosen frames of the video (top of each\n"
     "                         pair) above our render of the fitted pose, and DIR/frames.png, the\n"
     "                         rendered animation as a contact sheet\n"
@@ -287,6 +292,28 @@ std::string fmt_time(double s) {
 
 }  // namespace
 
+// A per-pixel field [H, W, C] at the source frames' size, resampled (bilinear, zero outside) to the
+// working square the frames were padded and resized to, values multiplied by `value_scale`.
+Tensor to_working_size(const Tensor& field, const io::VideoFrames& vf, int64_t S, double value_scale) {
+  const int64_t H = field.size(0), W = field.size(1), C = field.size(2);
+  std::vector<float> src = field.to(DType::F32).contiguous().to_vector<float>(), out(size_t(S * S * C), 0.f);
+  auto at = [&](int64_t y, int64_t x, int64_t c) -> double {
+    return (y < 0 || x < 0 || y >= H || x >= W) ? 0.0 : double(src[size_t((y * W + x) * C + c)]);
+  };
+  for (int64_t i = 0; i < S; ++i)
+    for (int64_t j = 0; j < S; ++j) {
+      const double y = (i + 0.5) * vf.scale - vf.pad_y - 0.5, x = (j + 0.5) * vf.scale - vf.pad_x - 0.5;
+      const int64_t y0 = int64_t(std::floor(y)), x0 = int64_t(std::floor(x));
+      const double fy = y - y0, fx = x - x0;
+      for (int64_t c = 0; c < C; ++c) {
+        const double v = (1 - fy) * ((1 - fx) * at(y0, x0, c) + fx * at(y0, x0 + 1, c)) +
+                         fy * ((1 - fx) * at(y0 + 1, x0, c) + fx * at(y0 + 1, x0 + 1, c));
+        out[size_t((i * S + j) * C + c)] = float(v * value_scale);
+      }
+    }
+  return from_vector<float>(out, {S, S, C});
+}
+
 anim::RgbImage to_rgb_image(const Tensor& rgb_frame) {  // [S, S, 3] in [0, 1]
   const int64_t H = rgb_frame.size(0), W = rgb_frame.size(1);
   std::vector<float> v = rgb_frame.contiguous().to_vector<float>();
@@ -350,7 +377,7 @@ void write_animation_previews(const std::string& dir, const Rig& r, const anim::
 }
 
 int run_animate(int argc, char** argv) {
-  std::string input, output, video, masks, camera_file, view, tracks_file, gt_dir, raw_dir, preview_dir;
+  std::string input, output, video, masks, camera_file, view, tracks_file, gt_dir, raw_dir, preview_dir, flow_dir, depth_file;
   int64_t iters = 200, size = 256, vertex_tracks = 1000, max_frames = 0;
   double fps = 0;
   bool no_rgb = false, json = false, quiet = false;
@@ -374,6 +401,8 @@ int run_animate(int argc, char** argv) {
       else if (p.is("--ground-truth")) gt_dir = p.value();
       else if (p.is("--raw")) raw_dir = p.value();
       else if (p.is("--preview")) preview_dir = p.value();
+      else if (p.is("--flow")) flow_dir = p.value();
+      else if (p.is("--depth")) depth_file = p.value();
       else p.unknown();
     }
     if (p.help) return false;
@@ -440,10 +469,39 @@ int run_animate(int argc, char** argv) {
   double t_read = secs();
 
   // Frame-0 visibility and 2D tracks.
+  std::vector<std::string> wo_inputs;  // side inputs the outputs must not replace
   anim::VideoTargets vt;
   vt.camera = cam;
   vt.fps = fps;
   vt.mask = vf.mask;
+  if (!flow_dir.empty()) {
+    std::vector<std::string> files;
+    for (const auto& e : fs::directory_iterator(flow_dir))
+      if (e.path().extension() == ".flo") files.push_back(e.path().string());
+    std::sort(files.begin(), files.end());
+    PUP_CHECK(int64_t(files.size()) >= T - 1, "animate", "--flow '", flow_dir, "': .flo files: got ", files.size(),
+              ", expected ", T - 1, " (one per consecutive frame pair)");
+    std::vector<Tensor> f;
+    for (int64_t t = 0; t + 1 < T; ++t) {
+      Tensor fl = io::read_flo(files[size_t(t)]);
+      PUP_CHECK(fl.size(0) == vf.source_height && fl.size(1) == vf.source_width, "animate", "'", files[size_t(t)],
+                "': flow of ", fl.size(1), "x", fl.size(0), ", expected the frames' ", vf.source_width, "x",
+                vf.source_height);
+      f.push_back(unsqueeze(to_working_size(fl, vf, size, 1.0 / vf.scale), 0));
+      wo_inputs.push_back(files[size_t(t)]);
+    }
+    vt.flow = concat(f, 0);
+  }
+  if (!depth_file.empty()) {
+    Tensor d = io::read_npy(depth_file).to(DType::F32);
+    PUP_CHECK(d.dim() == 3 && d.size(0) >= T && d.size(1) == vf.source_height && d.size(2) == vf.source_width,
+              "animate", "--depth '", depth_file, "': shape ", d.str(), ", expected [", T, ", ", vf.source_height,
+              ", ", vf.source_width, "] (frames, height, width)");
+    std::vector<Tensor> f;
+    for (int64_t t = 0; t < T; ++t) f.push_back(unsqueeze(select(to_working_size(unsqueeze(select(d, 0, t), 2), vf, size, 1.0), 2, 0), 0));
+    vt.depth = concat(f, 0);
+    wo_inputs.push_back(depth_file);
+  }
   if (!no_rgb) vt.rgb = vf.rgb;
   const int32_t J = r.rm.kin.num_joints();
   Tensor joints0 = from_vector<double>(r.rm.kin.rest_joints, {J, 3}, DType::F32);
@@ -531,6 +589,7 @@ int run_animate(int argc, char** argv) {
   io::GlbWriteOptions wo;
   wo.animations = {clip};
   wo.inputs = {input};
+  wo.inputs.insert(wo.inputs.end(), wo_inputs.begin(), wo_inputs.end());
   if (!camera_file.empty()) wo.inputs.push_back(camera_file);
   if (!tracks_file.empty()) wo.inputs.push_back(tracks_file);
   for (const std::string& f : vf.files) wo.inputs.push_back(f);

@@ -179,3 +179,44 @@ TEST_CASE("cli.animate: a short Penguin clip beats the rest pose and exports a v
   INFO(r.out);
   CHECK(r.out.find("\"errors\":0") != std::string::npos);
 }
+
+TEST_CASE("cli.animate: optional flow (.flo) and depth (.npy) inputs join the calibration") {
+  REQUIRE_SHARED_OR_SKIP("clips/Penguin_amuse/gt.json");
+  REQUIRE_SHARED_OR_SKIP("assets/Penguin/Penguin.glb");
+  const fs::path src = fs::path(test::shared_dir()) / "clips/Penguin_amuse";
+  const fs::path frames = test::scratch("animate", "fd_frames"), flow = test::scratch("animate", "fd_flow");
+  fs::create_directories(frames);
+  fs::create_directories(flow);
+  const int T = 4;
+  for (int i = 0; i < T; ++i) {
+    char f[32];
+    std::snprintf(f, sizeof f, "frame_%04d.png", i);
+    fs::copy_file(src / "frames" / f, frames / f, fs::copy_options::overwrite_existing);
+  }
+  // Flow of a still video (zero) and a depth ramp: enough to switch both terms on.
+  for (int t = 0; t + 1 < T; ++t) {
+    char f[32];
+    std::snprintf(f, sizeof f, "flow_%04d.flo", t);
+    io::write_flo((flow / f).string(), zeros({512, 512, 2}));
+  }
+  std::vector<float> d(size_t(T) * 512 * 512);
+  for (size_t i = 0; i < d.size(); ++i) d[i] = float(i % 512) / 512.f;
+  const fs::path depth = test::scratch("animate", "fd_depth.npy");
+  io::write_npy(depth.string(), from_vector<float>(d, {T, 512, 512}));
+  const std::string base = "animate " + q(fs::path(test::shared_dir()) / "assets/Penguin/Penguin.glb") + " --video " +
+                           q(frames) + " --ground-truth " + q(src) + " --no-rgb --size 64 --iters 5 --vertex-tracks 50";
+  auto r = test::puppeteer(base + " --flow " + q(flow) + " --depth " + q(depth) + " --json -o " +
+                           q(test::scratch("animate", "fd.glb")));
+  INFO(r.out);
+  REQUIRE(r.code == 0);
+  const size_t cal = r.out.find("\"calibration\"");
+  REQUIRE(cal != std::string::npos);
+  const std::string calibration = r.out.substr(cal, r.out.find('}', cal) - cal);
+  CHECK(calibration.find("\"flow\"") != std::string::npos);
+  CHECK(calibration.find("\"depth\"") != std::string::npos);
+  // Flow at another size than the frames, or too few files, is bad input naming the file.
+  io::write_flo((flow / "flow_0000.flo").string(), zeros({100, 100, 2}));
+  r = test::puppeteer(base + " --flow " + q(flow) + " -o " + q(test::scratch("animate", "fd2.glb")));
+  CHECK(r.code == 2);
+  CHECK(r.out.find("flow_0000.flo") != std::string::npos);
+}
