@@ -189,7 +189,9 @@ if(PUP_BUILD_TESTS)
   add_executable(test_api_c tests/api/c_api_test.c)
   target_link_libraries(test_api_c PRIVATE puppeteer_api)
   add_test(NAME cli.api_c COMMAND test_api_c ${CMAKE_CURRENT_SOURCE_DIR}/samples/0AD_crow/0AD_crow.glb
-    ${CMAKE_CURRENT_BINARY_DIR}/api_c_test)
+    ${CMAKE_CURRENT_BINARY_DIR}/api_c_test
+    ${CMAKE_CURRENT_SOURCE_DIR}/../shared/fixtures/skeleton_tiny/weights.safetensors
+    ${CMAKE_CURRENT_SOURCE_DIR}/../shared/fixtures/skinning_tiny/weights.safetensors)
   if(TARGET test_api_api)
     target_link_libraries(test_api_api PRIVATE puppeteer_api)
   endif()

@@ -5,9 +5,11 @@
 #include "api/boundary.h"
 #include "io/gltf.h"
 #include "io/mesh_io.h"
+#include "io/neural_models.h"
 #include "io/rig_txt.h"
 #include "rig/bone_heat.h"
 #include "rig/geometric_skeleton.h"
+#include "rig/neural_rig.h"
 
 namespace puppeteer {
 
@@ -71,6 +73,46 @@ Result<Rig> rig_geometric(const Mesh& mesh, const RigOptions& options) {
     if (options.log)
       options.log(LogLevel::Info, pup::str("skeleton: ", rig.skeleton.num_joints(), " joints"));
     rig.weights = skin(mesh, rig.skeleton, options.max_influences, options.progress, options.log, &rig.warnings);
+    return Status();
+  });
+  if (!s.ok()) return s;
+  return rig;
+}
+
+Result<Rig> rig_neural(const Mesh& mesh, const NeuralRigOptions& options) {
+  Rig rig;
+  Status s = guarded("puppeteer::rig_neural", [&] {
+    detail::ThreadScope threads(options.threads);
+    pup::rig::validate(mesh);
+    PUP_CHECK(!options.skeleton_weights.empty() && !options.skin_weights.empty(), "puppeteer::rig_neural",
+              "checkpoints: got skeleton '", options.skeleton_weights, "' and skin '", options.skin_weights,
+              "', expected both files");
+    const pup::nn::Precision precision = pup::nn::parse_precision(options.precision);
+    // The models call back from serial code between their stages, where cancelling is safe.
+    {
+      pup::io::SkeletonModel m = pup::io::load_skeleton_model(options.skeleton_weights, "puppeteer::rig_neural", precision);
+      log_all(options.log, m.warnings);
+      rig.warnings.insert(rig.warnings.end(), m.warnings.begin(), m.warnings.end());
+      pup::rig::SkeletonOptions so;
+      so.seed = options.seed;
+      so.num_points = options.points;
+      so.resolution = options.resolution;
+      so.progress = [&](const std::string&, float f) { report(options.progress, "skeleton", f); };
+      report(options.progress, "skeleton", 0);
+      rig.skeleton = pup::rig::generate_skeleton(mesh, *m.model, so);
+    }
+    if (options.log) options.log(LogLevel::Info, pup::str("skeleton: ", rig.skeleton.num_joints(), " joints"));
+    pup::io::SkinModel k = pup::io::load_skin_model(options.skin_weights, "puppeteer::rig_neural", precision);
+    log_all(options.log, k.warnings);
+    rig.warnings.insert(rig.warnings.end(), k.warnings.begin(), k.warnings.end());
+    pup::rig::SkinOptions ko;
+    ko.seed = options.seed;
+    ko.num_points = options.points;
+    ko.resolution = options.resolution;
+    ko.progress = [&](const std::string&, float f) { report(options.progress, "skinning", f); };
+    report(options.progress, "skinning", 0);
+    rig.weights = pup::rig::predict_skin(mesh, rig.skeleton, *k.model, ko);
+    report(options.progress, "skinning", 1);
     return Status();
   });
   if (!s.ok()) return s;

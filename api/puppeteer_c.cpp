@@ -132,6 +132,28 @@ int pup_rig_geometric(const pup_mesh* mesh, const pup_rig_options* options, pup_
   });
 }
 
+int pup_rig_neural(const pup_mesh* mesh, const char* skeleton_weights, const char* skin_weights,
+                   const char* precision, const pup_rig_options* options, pup_rig** out) {
+  return c_guard("pup_rig_neural", [&]() -> int {
+    PUP_C_REQUIRE(mesh && out && skeleton_weights && skin_weights, "pup_rig_neural",
+                  "mesh, both checkpoint paths and out must not be NULL");
+    *out = nullptr;
+    puppeteer::RigOptions ro = to_cpp(options);
+    puppeteer::NeuralRigOptions no;
+    no.skeleton_weights = skeleton_weights;
+    no.skin_weights = skin_weights;
+    if (precision) no.precision = precision;
+    no.threads = ro.threads;
+    no.progress = ro.progress;
+    no.log = ro.log;
+    auto r = puppeteer::rig_neural(mesh->mesh, no);
+    if (!r.ok()) return finish(r.status());
+    *out = make<pup_rig>(std::move(r).value());
+    if (!*out) return fail(puppeteer::StatusCode::Internal, "[pup_rig_neural] out of memory");
+    return PUP_OK;
+  });
+}
+
 int pup_skin_geometric(const pup_mesh* mesh, int32_t num_joints, const float* joints, const int32_t* parents,
                        const char* const* names, const pup_rig_options* options, pup_rig** out) {
   return c_guard("pup_skin_geometric", [&]() -> int {

@@ -99,6 +99,20 @@ struct RigOptions {
   LogFn log;
 };
 
+// The neural rigger: Puppeteer's skeleton generator and skinning network, from checkpoints
+// (.pth or safetensors: the official files or `puppeteer convert` output). Each model is loaded
+// for the call and released before the next one, so peak memory is the larger of the two.
+struct NeuralRigOptions {
+  std::string skeleton_weights, skin_weights;  // required
+  std::string precision = "f32";  // f32 | bf16 | int8: storage of the large weight matrices
+  uint64_t seed = 0;              // point sampling
+  int points = 8192;              // input point cloud size
+  int resolution = 128;           // watertight shell grid
+  int threads = 0;                // 0 = the calling thread's current OpenMP setting
+  ProgressFn progress;
+  LogFn log;
+};
+
 struct WriteOptions {
   int influences = 4;               // per vertex in the GLB (sets of 4)
   std::vector<std::string> inputs;  // files the output must never replace (the mesh's source always is)
@@ -115,6 +129,7 @@ Result<Mesh> load_mesh(const std::string& path, const LoadOptions& options = {})
 Result<Rig> rig_geometric(const Mesh& mesh, const RigOptions& options = {});
 
 // Bone-heat weights binding `mesh` to a skeleton given by the caller (validated first).
+Result<Rig> rig_neural(const Mesh& mesh, const NeuralRigOptions& options);
 Result<SkinWeights> skin_geometric(const Mesh& mesh, const Skeleton& skeleton, const SkinOptions& options = {});
 
 // A GLB keeping the mesh's materials, UVs and vertex order, skinned to the rig. Atomic.

@@ -54,6 +54,11 @@ const float* pup_mesh_positions(const pup_mesh* mesh);
 
 /* options may be NULL (defaults). */
 int pup_rig_geometric(const pup_mesh* mesh, const pup_rig_options* options, pup_rig** out);
+/* The neural rigger (skeleton generator + skinning network) from two checkpoint files (.pth or
+ * safetensors); precision "f32", "bf16" or "int8" (NULL = f32). Only threads and the callbacks of
+ * options are used. */
+int pup_rig_neural(const pup_mesh* mesh, const char* skeleton_weights, const char* skin_weights,
+                   const char* precision, const pup_rig_options* options, pup_rig** out);
 /* Weights for a caller's skeleton: joints [J * 3], parents [J] (-1 for the root, parents first),
  * names [J] (NULL = "joint_<j>"). Only threads/max_influences/callbacks of options are used. */
 int pup_skin_geometric(const pup_mesh* mesh, int32_t num_joints, const float* joints, const int32_t* parents,

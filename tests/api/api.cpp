@@ -5,15 +5,18 @@
 
 #include <algorithm>
 #include <catch2/catch.hpp>
+#include <cstdlib>
 #include <cmath>
 #include <filesystem>
 #include <stdexcept>
 #include <string>
 
 #include "io/gltf.h"
+#include "io/neural_models.h"
 #include "puppeteer/puppeteer.h"
 #include "rig/bone_heat.h"
 #include "rig/geometric_skeleton.h"
+#include "rig/neural_rig.h"
 
 namespace fs = std::filesystem;
 
@@ -229,4 +232,53 @@ TEST_CASE("cli.api: write_rigged_glb writes a GLB that reads back as the rig") {
   CHECK(s.message().find("weights") != std::string::npos);
   CHECK_FALSE(fs::exists(never));
   fs::remove_all(dir);
+}
+
+TEST_CASE("cli.api: rig_neural runs both checkpoints, equals the library path and cancels") {
+  const std::string shared = std::getenv("PUP_SHARED") ? std::getenv("PUP_SHARED") : PUP_SHARED_DIR;
+  const std::string skel = shared + "/fixtures/skeleton_tiny/weights.safetensors",
+                    skin = shared + "/fixtures/skinning_tiny/weights.safetensors";
+  if (!fs::exists(skel) || !fs::exists(skin)) {
+    WARN("skipped: the tiny checkpoints are not in " << shared << "/fixtures");
+    return;
+  }
+  puppeteer::NeuralRigOptions o;
+  o.skeleton_weights = skel;
+  o.skin_weights = skin;
+  o.points = 512;
+  o.resolution = 48;
+  o.threads = 1;
+  std::vector<std::string> stages;
+  o.progress = [&](const std::string& stage, float) {
+    if (stages.empty() || stages.back() != stage) stages.push_back(stage);
+    return true;
+  };
+  auto r = puppeteer::rig_neural(crow(), o);
+  INFO(r.status().message());
+  REQUIRE(r.ok());
+  CHECK(stages == std::vector<std::string>{"skeleton", "skinning"});
+
+  pup::rig::SkeletonOptions so;
+  so.num_points = 512;
+  so.resolution = 48;
+  pup::rig::Skeleton s = pup::rig::generate_skeleton(crow(), *pup::io::load_skeleton_model(skel, "test").model, so);
+  pup::rig::SkinOptions ko;
+  ko.num_points = 512;
+  ko.resolution = 48;
+  pup::rig::SkinWeights w = pup::rig::predict_skin(crow(), s, *pup::io::load_skin_model(skin, "test").model, ko);
+  CHECK(r->skeleton.joints == s.joints);
+  CHECK(r->skeleton.parents == s.parents);
+  CHECK(r->weights.w == w.w);
+
+  o.progress = [](const std::string& stage, float) { return stage != "skinning"; };
+  auto c = puppeteer::rig_neural(crow(), o);
+  CHECK(c.status().code() == puppeteer::StatusCode::Cancelled);
+  o.progress = nullptr;
+  o.precision = "fp4";
+  CHECK(puppeteer::rig_neural(crow(), o).status().code() == puppeteer::StatusCode::InvalidInput);
+  o.precision = "bf16";
+  o.skin_weights = skel;  // a skeleton checkpoint where the skinning one belongs
+  auto bad = puppeteer::rig_neural(crow(), o);
+  CHECK(bad.status().code() == puppeteer::StatusCode::InvalidInput);
+  CHECK(bad.status().message().find("skeleton_tiny") != std::string::npos);
 }

@@ -53,8 +53,8 @@ int main(int argc, char** argv) {
   int64_t v, nv;
   const float* w;
 
-  if (argc != 3) {
-    fprintf(stderr, "usage: test_api_c <mesh.glb> <output prefix>\n");
+  if (argc != 3 && argc != 5) {
+    fprintf(stderr, "usage: test_api_c <mesh.glb> <output prefix> [<skeleton ckpt> <skin ckpt>]\n");
     return 2;
   }
   snprintf(glb, sizeof glb, "%s_rigged.glb", argv[2]);
@@ -147,6 +147,27 @@ int main(int argc, char** argv) {
   EXPECT(file_size(txt) > 100);
   /* The writer never replaces its input. */
   EXPECT(pup_write_rigged_glb(argv[1], mesh, rig, 4) == PUP_INVALID_INPUT);
+
+  /* The neural rigger: a missing checkpoint is an error naming it; with the tiny fixture
+   * checkpoints (argv[3], argv[4], skipped when absent) it rigs the mesh. */
+  {
+    pup_rig* neural = NULL;
+    EXPECT(pup_rig_neural(mesh, "/nonexistent/skeleton.pth", "/nonexistent/skin.pth", NULL, NULL, &neural) ==
+           PUP_INVALID_INPUT);
+    EXPECT(neural == NULL);
+    EXPECT(strstr(pup_last_error(), "/nonexistent/skeleton.pth") != NULL);
+    FILE* f3 = argc > 4 ? fopen(argv[3], "rb") : NULL;
+    FILE* f4 = argc > 4 ? fopen(argv[4], "rb") : NULL;
+    if (f3 && f4) {
+      EXPECT(pup_rig_neural(mesh, argv[3], argv[4], "bf16", NULL, &neural) == PUP_OK);
+      if (neural) EXPECT(pup_rig_num_joints(neural) >= 2);
+      pup_rig_free(neural);
+    } else {
+      printf("c api: neural rigger skipped (no fixture checkpoints)\n");
+    }
+    if (f3) fclose(f3);
+    if (f4) fclose(f4);
+  }
 
   pup_rig_free(skinned);
   pup_rig_free(rig);
