@@ -23,6 +23,7 @@
 #include "cli/commands.h"
 #include "cli/json_writer.h"
 #include "cli/options.h"
+#include "cli/previews.h"
 #include "core/error.h"
 #include "core/ops/index.h"
 #include "core/ops/view.h"
@@ -320,12 +321,6 @@ anim::RgbImage to_rgb_image(const Tensor& rgb_frame) {  // [S, S, 3] in [0, 1]
   anim::RgbImage img(static_cast<int>(W), static_cast<int>(H));
   for (size_t i = 0; i < v.size(); ++i) img.pixels[i] = uint8_t(std::lround(std::clamp(v[i], 0.f, 1.f) * 255.f));
   return img;
-}
-
-void save_png(const anim::RgbImage& img, const std::string& path, const std::vector<std::string>& inputs) {
-  io::Image out = io::make_image(img.width, img.height, 3);
-  out.pixels = img.pixels;
-  io::write_png(path, out, inputs);
 }
 
 // What a user checks first: does the fitted pose sit on the video? Up to six frames spread over

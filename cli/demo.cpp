@@ -17,6 +17,7 @@
 #include "anim/result_clip.h"
 #include "cli/commands.h"
 #include "cli/options.h"
+#include "cli/previews.h"
 #include "core/error.h"
 #include "core/pup.h"
 #include "io/gltf.h"
@@ -163,11 +164,9 @@ int run_demo(int argc, char** argv) {
     for (size_t i = 0; i < v.size(); ++i)
       for (int c = 0; c < 3; ++c) posed.positions[i][size_t(c)] = float((v[i][size_t(c)] - n.center[size_t(c)]) * n.scale);
     anim::RgbImage img = anim::render_mesh(posed, cam, anim::PreviewFrame{}).image;
-    io::Image out = io::make_image(img.width, img.height, 3);
-    out.pixels = img.pixels;
     char name[32];
     std::snprintf(name, sizeof name, "frame_%04lld.png", (long long)t);
-    io::write_png((video / name).string(), out, {input});
+    save_png(img, (video / name).string(), {input});
   }
 
   // 3. Animate our rig from that video (masks keyed from the white background, built-in tracks).

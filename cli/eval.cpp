@@ -475,12 +475,7 @@ int run_eval(int argc, char** argv) {
         rotations = int(p.int_value(0, 1000));
       } else if (p.is("--poses")) {
         dopt.poses = int(p.int_value(1, 100000));
-      } else if (p.is("--detail")) {
-        std::string d = p.choice({"low", "medium", "high"});
-        gopt.detail = d == "low"    ? rig::GeometricSkeletonOptions::Detail::Low
-                      : d == "high" ? rig::GeometricSkeletonOptions::Detail::High
-                                    : rig::GeometricSkeletonOptions::Detail::Medium;
-      } else {
+      } else if (!geometric_option(p, gopt)) {
         p.unknown();
       }
     }

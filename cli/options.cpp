@@ -117,4 +117,26 @@ std::string join(const std::vector<std::string>& items, const char* sep) {
   return s;
 }
 
+bool geometric_option(OptionParser& p, rig::GeometricSkeletonOptions& o) {
+  if (p.is("--joints")) {
+    o.joints = int(p.int_value(1, 100000));
+  } else if (p.is("--detail")) {
+    const std::string d = p.choice({"low", "medium", "high"});
+    o.detail = d == "low"    ? rig::GeometricSkeletonOptions::Detail::Low
+               : d == "high" ? rig::GeometricSkeletonOptions::Detail::High
+                             : rig::GeometricSkeletonOptions::Detail::Medium;
+  } else {
+    return false;
+  }
+  return true;
+}
+
+bool neural_option(OptionParser& p, int64_t& points, int64_t& resolution, nn::Precision& precision) {
+  if (p.is("--points")) points = p.int_value(1);
+  else if (p.is("--resolution")) resolution = p.int_value(1);
+  else if (p.is("--precision")) precision = nn::parse_precision(p.choice({"f32", "bf16", "int8"}));
+  else return false;
+  return true;
+}
+
 }  // namespace pup::cli

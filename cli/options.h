@@ -18,6 +18,8 @@
 #include <vector>
 
 #include "cli/neural_models.h"  // UsageError
+#include "nn/precision.h"
+#include "rig/geometric_skeleton.h"
 
 namespace pup::cli {
 
@@ -75,5 +77,12 @@ int parse_or_usage(const char* usage, F&& body) {
 }
 
 std::string join(const std::vector<std::string>& items, const char* sep);
+
+// Option groups several commands take; each consumes the parser's current option when it is one
+// of its own and returns whether it did.
+// --joints N, --detail low|medium|high: the geometric skeleton.
+bool geometric_option(OptionParser& p, rig::GeometricSkeletonOptions& o);
+// --points N, --resolution N, --precision f32|bf16|int8: the neural models' inputs and weights.
+bool neural_option(OptionParser& p, int64_t& points, int64_t& resolution, nn::Precision& precision);
 
 }  // namespace pup::cli

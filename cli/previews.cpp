@@ -11,12 +11,6 @@ namespace pup::cli {
 
 namespace {
 
-void save(const anim::RgbImage& img, const std::string& path, const std::vector<std::string>& inputs) {
-  io::Image out = io::make_image(img.width, img.height, 3);
-  out.pixels = img.pixels;
-  io::write_png(path, out, inputs);
-}
-
 std::string file_safe(const std::string& name) {
   std::string s;
   for (char c : name) s += (std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.') ? c : '_';
@@ -24,6 +18,12 @@ std::string file_safe(const std::string& name) {
 }
 
 }  // namespace
+
+void save_png(const anim::RgbImage& img, const std::string& path, const std::vector<std::string>& inputs) {
+  io::Image out = io::make_image(img.width, img.height, 3);
+  out.pixels = img.pixels;
+  io::write_png(path, out, inputs);
+}
 
 bool preview_option(OptionParser& p, PreviewRequest& req) {
   if (p.is("--preview")) req.dir = p.value();
@@ -58,7 +58,7 @@ std::vector<std::string> write_previews(const PreviewRequest& req, const rig::Me
     anim::MeshImage mi = anim::render_mesh(mesh, cam, frame);
     anim::draw_skeleton(mi.image, s, cam, frame);
     std::string path = (std::filesystem::path(req.dir) / (std::string(view) + ".png")).string();
-    save(mi.image, path, req.inputs);
+    save_png(mi.image, path, req.inputs);
     written.push_back(path);
   }
   // Front and side together: a quadruped's body hides behind its head from the front alone.
@@ -76,7 +76,7 @@ std::vector<std::string> write_previews(const PreviewRequest& req, const rig::Me
     }
     anim::RgbImage sheet = anim::contact_sheet(pair, 2, {s.names[size_t(j)], ""});
     std::string path = (std::filesystem::path(req.dir) / ("heat_" + file_safe(s.names[size_t(j)]) + ".png")).string();
-    save(sheet, path, req.inputs);
+    save_png(sheet, path, req.inputs);
     written.push_back(path);
   }
   return written;

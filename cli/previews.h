@@ -5,6 +5,7 @@
 #include <string>
 #include <vector>
 
+#include "anim/preview.h"
 #include "cli/options.h"
 #include "rig/mesh.h"
 #include "rig/skeleton.h"
@@ -17,6 +18,9 @@ struct PreviewRequest {
   int size = 512;
   std::vector<std::string> inputs;  // files the previews must not replace
 };
+
+// An RGB preview image written as PNG (atomically, never over `inputs`).
+void save_png(const anim::RgbImage& img, const std::string& path, const std::vector<std::string>& inputs);
 
 // Consumes --preview DIR and --preview-joints a,b when they are the parser's current option.
 bool preview_option(OptionParser& p, PreviewRequest& req);

@@ -82,13 +82,6 @@ int run_rig(int argc, char** argv) {
     while (p.next()) {
       if (p.is("--rig-txt")) {
         rig_txt = p.value();
-      } else if (p.is("--joints")) {
-        sk_opts.joints = int(p.int_value(1, 100000));
-      } else if (p.is("--detail")) {
-        std::string d = p.choice({"low", "medium", "high"});
-        sk_opts.detail = d == "low"      ? rig::GeometricSkeletonOptions::Detail::Low
-                         : d == "high"   ? rig::GeometricSkeletonOptions::Detail::High
-                                         : rig::GeometricSkeletonOptions::Detail::Medium;
       } else if (p.is("--method")) {
         method = p.choice({"neural", "geometric"});
       } else if (p.is("--weights")) {
@@ -97,17 +90,14 @@ int run_rig(int argc, char** argv) {
         weights_skel = p.value();
       } else if (p.is("--weights-skin")) {
         weights_skin = p.value();
-      } else if (p.is("--points")) {
-        nsk.num_points = nskin.num_points = p.int_value(1);
-      } else if (p.is("--resolution")) {
-        nsk.resolution = nskin.resolution = p.int_value(1);
-      } else if (p.is("--precision")) {
-        precision = nn::parse_precision(p.choice({"f32", "bf16", "int8"}));
-      } else if (!preview_option(p, preview)) {
+      } else if (!geometric_option(p, sk_opts) && !neural_option(p, nsk.num_points, nsk.resolution, precision) &&
+                 !preview_option(p, preview)) {
         p.unknown();
       }
     }
     if (p.help) return false;
+    nskin.num_points = nsk.num_points;  // both stages sample the same shell
+    nskin.resolution = nsk.resolution;
     p.expect_positional(1, 1, "one input mesh");
     if (p.output.empty()) p.fail("needs -o <out.glb>");
     input = p.positional[0];

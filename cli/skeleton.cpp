@@ -70,20 +70,8 @@ int run_skeleton(int argc, char** argv) {
         opts.mode = m == "greedy" ? rig::DecodeMode::Greedy
                     : m == "sample" ? rig::DecodeMode::Sample
                                     : rig::DecodeMode::Constrained;
-      } else if (p.is("--joints")) {
-        geo.joints = int(p.int_value(1, 100000));
-      } else if (p.is("--detail")) {
-        const std::string d = p.choice({"low", "medium", "high"});
-        geo.detail = d == "low"    ? rig::GeometricSkeletonOptions::Detail::Low
-                     : d == "high" ? rig::GeometricSkeletonOptions::Detail::High
-                                   : rig::GeometricSkeletonOptions::Detail::Medium;
-      } else if (p.is("--points")) {
-        opts.num_points = p.int_value(1);
-      } else if (p.is("--resolution")) {
-        opts.resolution = p.int_value(1);
-      } else if (p.is("--precision")) {
-        precision = nn::parse_precision(p.choice({"f32", "bf16", "int8"}));
-      } else if (!preview_option(p, preview)) {
+      } else if (!geometric_option(p, geo) && !neural_option(p, opts.num_points, opts.resolution, precision) &&
+                 !preview_option(p, preview)) {
         p.unknown();
       }
     }

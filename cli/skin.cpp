@@ -80,13 +80,7 @@ int run_skin(int argc, char** argv) {
         rig_txt = p.value();
       } else if (p.is("--no-post-filter")) {
         opts.post_filter = false;
-      } else if (p.is("--points")) {
-        opts.num_points = p.int_value(1);
-      } else if (p.is("--resolution")) {
-        opts.resolution = p.int_value(1);
-      } else if (p.is("--precision")) {
-        precision = nn::parse_precision(p.choice({"f32", "bf16", "int8"}));
-      } else if (!preview_option(p, preview)) {
+      } else if (!neural_option(p, opts.num_points, opts.resolution, precision) && !preview_option(p, preview)) {
         p.unknown();
       }
     }
