@@ -7,6 +7,7 @@
 #include <new>
 #include <string>
 
+#include "core/allocator.h"
 #include "core/error.h"
 #include "puppeteer/puppeteer.h"
 
@@ -37,6 +38,17 @@ inline void report(const ProgressFn& progress, const char* stage, float fraction
   if (progress && !progress(stage, fraction)) throw Cancelled{};
 }
 
+// The rig's skeleton is valid and its weights are [V, J] for `mesh`.
+inline void check_rig(const Mesh& mesh, const Rig& rig, const char* where) {
+  pup::rig::validate(rig.skeleton, where);
+  PUP_CHECK(rig.weights.num_vertices == mesh.num_vertices() && rig.weights.num_joints == rig.skeleton.num_joints(),
+            where, "weights: got [", rig.weights.num_vertices, ", ", rig.weights.num_joints, "], expected [",
+            mesh.num_vertices(), ", ", rig.skeleton.num_joints(), "]");
+  PUP_CHECK(rig.weights.w.size() == size_t(rig.weights.num_vertices) * size_t(rig.weights.num_joints), where,
+            "weights: got ", rig.weights.w.size(), " values, expected ",
+            rig.weights.num_vertices * rig.weights.num_joints);
+}
+
 // Runs `job` (returning Status) and maps exceptions; a throwing user callback is caught too.
 template <class F>
 Status guarded(const char* where, F&& job) {
@@ -44,6 +56,8 @@ Status guarded(const char* where, F&& job) {
     return job();
   } catch (const Cancelled&) {
     return Status(StatusCode::Cancelled, std::string("[") + where + "] cancelled by the progress callback");
+  } catch (const pup::MemoryLimitError& e) {
+    return Status(StatusCode::ResourceExhausted, e.what());
   } catch (const pup::Error& e) {
     return Status(StatusCode::InvalidInput, e.what());
   } catch (const std::bad_alloc&) {

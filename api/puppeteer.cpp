@@ -3,6 +3,7 @@
 #include "puppeteer/puppeteer.h"
 
 #include "api/boundary.h"
+#include "api/budget.h"
 #include "io/gltf.h"
 #include "io/mesh_io.h"
 #include "io/neural_models.h"
@@ -60,6 +61,9 @@ Result<Rig> rig_geometric(const Mesh& mesh, const RigOptions& options) {
   Status s = guarded("puppeteer::rig_geometric", [&] {
     detail::ThreadScope threads(options.threads);
     pup::rig::validate(mesh);
+    detail::check_budget("puppeteer::rig_geometric", detail::estimate_rig_geometric(mesh, options),
+                         options.memory_budget);
+    detail::BudgetScope budget(options.memory_budget);
     pup::rig::GeometricSkeletonOptions sk;
     sk.joints = options.joints;
     sk.detail = options.detail == Detail::Low    ? pup::rig::GeometricSkeletonOptions::Detail::Low
@@ -88,6 +92,8 @@ Result<Rig> rig_neural(const Mesh& mesh, const NeuralRigOptions& options) {
               "checkpoints: got skeleton '", options.skeleton_weights, "' and skin '", options.skin_weights,
               "', expected both files");
     const pup::nn::Precision precision = pup::nn::parse_precision(options.precision);
+    detail::check_budget("puppeteer::rig_neural", detail::estimate_rig_neural(mesh, options), options.memory_budget);
+    detail::BudgetScope budget(options.memory_budget);
     // The models call back from serial code between their stages, where cancelling is safe.
     {
       pup::io::SkeletonModel m = pup::io::load_skeleton_model(options.skeleton_weights, "puppeteer::rig_neural", precision);
@@ -125,6 +131,9 @@ Result<SkinWeights> skin_geometric(const Mesh& mesh, const Skeleton& skeleton, c
     detail::ThreadScope threads(options.threads);
     pup::rig::validate(mesh);
     pup::rig::validate(skeleton, "puppeteer::skin_geometric");
+    detail::check_budget("puppeteer::skin_geometric", detail::estimate_skin_geometric(mesh, skeleton.num_joints()),
+                         options.memory_budget);
+    detail::BudgetScope budget(options.memory_budget);
     w = skin(mesh, skeleton, options.max_influences, options.progress, options.log, nullptr);
     return Status();
   });
@@ -132,23 +141,38 @@ Result<SkinWeights> skin_geometric(const Mesh& mesh, const Skeleton& skeleton, c
   return w;
 }
 
-namespace {
-
-void check_rig(const Mesh& mesh, const Rig& rig, const char* where) {
-  pup::rig::validate(rig.skeleton, where);
-  PUP_CHECK(rig.weights.num_vertices == mesh.num_vertices() && rig.weights.num_joints == rig.skeleton.num_joints(),
-            where, "weights: got [", rig.weights.num_vertices, ", ", rig.weights.num_joints, "], expected [",
-            mesh.num_vertices(), ", ", rig.skeleton.num_joints(), "]");
-  PUP_CHECK(rig.weights.w.size() == size_t(rig.weights.num_vertices) * size_t(rig.weights.num_joints), where,
-            "weights: got ", rig.weights.w.size(), " values, expected ",
-            rig.weights.num_vertices * rig.weights.num_joints);
+Result<SkinWeights> skin_neural(const Mesh& mesh, const Skeleton& skeleton, const NeuralSkinOptions& options) {
+  SkinWeights w;
+  Status s = guarded("puppeteer::skin_neural", [&] {
+    detail::ThreadScope threads(options.threads);
+    pup::rig::validate(mesh);
+    pup::rig::validate(skeleton, "puppeteer::skin_neural");
+    PUP_CHECK(!options.skin_weights.empty(), "puppeteer::skin_neural", "skin_weights: got '', expected a checkpoint file");
+    const pup::nn::Precision precision = pup::nn::parse_precision(options.precision);
+    detail::check_budget("puppeteer::skin_neural", detail::estimate_skin_neural(mesh, skeleton.num_joints(), options),
+                         options.memory_budget);
+    detail::BudgetScope budget(options.memory_budget);
+    pup::io::SkinModel k = pup::io::load_skin_model(options.skin_weights, "puppeteer::skin_neural", precision);
+    log_all(options.log, k.warnings);
+    pup::rig::SkinOptions ko;
+    ko.seed = options.seed;
+    ko.num_points = options.points;
+    ko.resolution = options.resolution;
+    // Called from serial code between the model's stages, where cancelling is safe.
+    ko.progress = [&](const std::string&, float f) { report(options.progress, "skinning", f); };
+    report(options.progress, "skinning", 0);
+    w = pup::rig::predict_skin(mesh, skeleton, *k.model, ko);
+    report(options.progress, "skinning", 1);
+    return Status();
+  });
+  if (!s.ok()) return s;
+  return w;
 }
 
-}  // namespace
 
 Status write_rigged_glb(const std::string& path, const Mesh& mesh, const Rig& rig, const WriteOptions& options) {
   return guarded("puppeteer::write_rigged_glb", [&] {
-    check_rig(mesh, rig, "puppeteer::write_rigged_glb");
+    detail::check_rig(mesh, rig, "puppeteer::write_rigged_glb");
     report(options.progress, "write", 0);
     pup::io::GlbWriteOptions glb;
     glb.influences = options.influences;
@@ -161,7 +185,7 @@ Status write_rigged_glb(const std::string& path, const Mesh& mesh, const Rig& ri
 
 Status write_rig_txt(const std::string& path, const Mesh& mesh, const Rig& rig) {
   return guarded("puppeteer::write_rig_txt", [&] {
-    check_rig(mesh, rig, "puppeteer::write_rig_txt");
+    detail::check_rig(mesh, rig, "puppeteer::write_rig_txt");
     SkinWeights by_file = pup::io::weights_by_file_vertex(mesh, rig.weights);
     pup::io::RigTxtWriteOptions o;
     if (!mesh.source.empty()) o.inputs = {mesh.source};

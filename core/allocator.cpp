@@ -1,7 +1,9 @@
 #include "core/allocator.h"
 
+#include <atomic>
 #include <cstdlib>
 #include <map>
+#include <set>
 #include <mutex>
 
 #include <sys/mman.h>
@@ -35,6 +37,23 @@ Cache& cache() {
   return *c;
 }
 
+// Constant-initialised atomics: usable from any static constructor or destructor.
+std::atomic<size_t> g_held{0}, g_peak{0}, g_limit{0};
+
+// Counts `cap` as held, or throws when the active limit forbids it.
+void take(size_t cap) {
+  const size_t now = g_held.fetch_add(cap) + cap;
+  const size_t limit = g_limit.load();
+  if (limit > 0 && now > limit) {
+    g_held.fetch_sub(cap);
+    throw MemoryLimitError(str("[alloc] memory budget exceeded: a block of ", cap, " bytes would hold ", now,
+                               " bytes of tensors, budget ", limit, " bytes"));
+  }
+  size_t peak = g_peak.load();
+  while (now > peak && !g_peak.compare_exchange_weak(peak, now)) {
+  }
+}
+
 void* raw_alloc(size_t cap) {
   void* p = std::aligned_alloc(64, cap);
   PUP_CHECK(p != nullptr, "alloc", "out of memory: could not allocate ", cap, " bytes");
@@ -53,6 +72,7 @@ Block alloc_block(size_t nbytes) {
   size_t n = (std::max<size_t>(nbytes, 1) + 63) & ~size_t(63);
   if (n < kLarge) return {raw_alloc(n), n, false};
   size_t cap = size_class(n);
+  take(cap);
   Cache& c = cache();
   {
     std::lock_guard<std::mutex> lock(c.mu);
@@ -66,7 +86,12 @@ Block alloc_block(size_t nbytes) {
     }
     ++c.stats.misses;
   }
-  return {map_pages(cap), cap, true};
+  try {
+    return {map_pages(cap), cap, true};
+  } catch (...) {
+    g_held.fetch_sub(cap);
+    throw;
+  }
 }
 
 void free_block(Block b) {
@@ -75,6 +100,7 @@ void free_block(Block b) {
     std::free(b.ptr);
     return;
   }
+  g_held.fetch_sub(b.capacity);
   Cache& c = cache();
   std::lock_guard<std::mutex> lock(c.mu);
   if (c.stats.cached_bytes + b.capacity > kCacheLimit) {
@@ -97,6 +123,44 @@ void allocator_trim() {
   for (auto& [cap, p] : c.free) munmap(p, cap);
   c.free.clear();
   c.stats.cached_bytes = 0;
+}
+
+size_t allocator_held_bytes() { return g_held.load(); }
+size_t allocator_peak_bytes() { return g_peak.load(); }
+void allocator_reset_peak() { g_peak.store(g_held.load()); }
+
+namespace {
+
+// The active limits of every thread; scopes may end in any order (concurrent calls), so the
+// effective limit is recomputed as the smallest still active rather than restored.
+struct Limits {
+  std::mutex mu;
+  std::multiset<size_t> active;
+};
+
+Limits& limits() {
+  static Limits* l = new Limits;  // never destroyed, like the cache
+  return *l;
+}
+
+void update_limit(Limits& l) { g_limit.store(l.active.empty() ? 0 : *l.active.begin()); }
+
+}  // namespace
+
+ScopedMemoryLimit::ScopedMemoryLimit(size_t bytes) : bytes_(bytes) {
+  if (bytes_ == 0) return;
+  Limits& l = limits();
+  std::lock_guard<std::mutex> lock(l.mu);
+  l.active.insert(bytes_);
+  update_limit(l);
+}
+
+ScopedMemoryLimit::~ScopedMemoryLimit() {
+  if (bytes_ == 0) return;
+  Limits& l = limits();
+  std::lock_guard<std::mutex> lock(l.mu);
+  l.active.erase(l.active.find(bytes_));
+  update_limit(l);
 }
 
 }  // namespace pup

@@ -159,14 +159,114 @@ int main(int argc, char** argv) {
     FILE* f3 = argc > 4 ? fopen(argv[3], "rb") : NULL;
     FILE* f4 = argc > 4 ? fopen(argv[4], "rb") : NULL;
     if (f3 && f4) {
+      float joints[8 * 3];
+      int32_t parents[8];
+      pup_rig* skin8 = NULL;
       EXPECT(pup_rig_neural(mesh, argv[3], argv[4], "bf16", NULL, &neural) == PUP_OK);
       if (neural) EXPECT(pup_rig_num_joints(neural) >= 2);
       pup_rig_free(neural);
+      /* The skinning network alone on the first 8 joints of the geometric rig. */
+      for (j = 0; j < 8 && j < nj; ++j) {
+        EXPECT(pup_rig_joint_position(rig, j, joints + 3 * j) == PUP_OK);
+        parents[j] = pup_rig_joint_parent(rig, j);
+      }
+      {
+        pup_rig_options small;
+        pup_rig_options_init(&small);
+        EXPECT(small.points == 0 && small.resolution == 0 && small.memory_budget == 0);
+        small.points = 512;
+        small.resolution = 48;
+        EXPECT(pup_skin_neural(mesh, 8, joints, parents, NULL, argv[4], NULL, &small, &skin8) == PUP_OK);
+      }
+      if (skin8) {
+        double s = 0;
+        EXPECT(pup_rig_num_joints(skin8) == 8);
+        for (j = 0; j < 8; ++j) s += pup_rig_weights(skin8)[j];
+        EXPECT(fabs(s - 1.0) < 1e-4);
+      }
+      pup_rig_free(skin8);
+      EXPECT(pup_skin_neural(mesh, 8, joints, parents, NULL, "/nonexistent/skin.pth", NULL, NULL, &skin8) ==
+             PUP_INVALID_INPUT);
+      /* A budget of 1 MiB cannot hold a model: refused before any work, with the reason. */
+      {
+        pup_rig_options tight;
+        pup_rig_options_init(&tight);
+        tight.memory_budget = 1u << 20;
+        EXPECT(pup_skin_neural(mesh, 8, joints, parents, NULL, argv[4], NULL, &tight, &skin8) == PUP_RESOURCE_EXHAUSTED);
+        EXPECT(strstr(pup_last_error(), "needs about") != NULL);
+        EXPECT(skin8 == NULL);
+      }
     } else {
       printf("c api: neural rigger skipped (no fixture checkpoints)\n");
     }
     if (f3) fclose(f3);
     if (f4) fclose(f4);
+  }
+
+  /* Animation from the crow clip's first frames (its folder is found beside the fixtures). */
+  if (argc > 4) {
+    char base[2048], frames[4096], camera[4096], anim_glb[4096];
+    const char* cut = strstr(argv[3], "fixtures/");
+    FILE* cam = NULL;
+    if (cut && (size_t)(cut - argv[3]) < sizeof base) {
+      memcpy(base, argv[3], (size_t)(cut - argv[3]));
+      base[cut - argv[3]] = 0;
+      snprintf(frames, sizeof frames, "%sclips/0AD_crow_flight/frames", base);
+      snprintf(camera, sizeof camera, "%sclips/0AD_crow_flight/camera.json", base);
+      snprintf(anim_glb, sizeof anim_glb, "%s_animated.glb", argv[2]);
+      cam = fopen(camera, "rb");
+    }
+    if (cam) {
+      pup_video* video = NULL;
+      pup_animation* anim = NULL;
+      pup_animate_options ao;
+      fclose(cam);
+      EXPECT(pup_video_load("/nonexistent/frames", NULL, NULL, 0, 0, &video) == PUP_INVALID_INPUT);
+      EXPECT(strstr(pup_last_error(), "/nonexistent/frames") != NULL);
+      EXPECT(pup_video_load(frames, NULL, camera, 10, 2, &video) == PUP_OK);
+      EXPECT(pup_video_num_frames(video) == 2);
+      pup_animate_options_init(&ao);
+      EXPECT(ao.iterations == 200 && ao.size == 256 && ao.rgb == 1);
+      ao.iterations = 3;
+      ao.size = 32;
+      ao.vertex_tracks = 20;
+      ao.threads = 1;
+      ao.progress = on_progress;
+      ao.user = &progress;
+      progress.calls = 0;
+      progress.stop_after = 1;
+      EXPECT(pup_animate(mesh, rig, video, &ao, &anim) == PUP_CANCELLED);
+      EXPECT(anim == NULL);
+      progress.calls = 0;
+      progress.stop_after = 0;
+      EXPECT(pup_animate(mesh, rig, video, &ao, &anim) == PUP_OK);
+      if (anim) {
+        EXPECT(pup_animation_num_frames(anim) == 2);
+        EXPECT(pup_animation_num_joints(anim) == nj);
+        EXPECT(pup_animation_fps(anim) == 10.0);
+        EXPECT(fabs(pup_animation_rotations(anim)[3] - 1.0f) < 1e-5); /* frame 0: rest pose */
+        EXPECT(pup_animation_translations(anim) != NULL);
+        EXPECT(progress.last == 1.0f);
+        remove(anim_glb);
+        EXPECT(pup_write_animated_glb(anim_glb, mesh, rig, anim) == PUP_OK);
+        EXPECT(file_size(anim_glb) > file_size(glb));
+        EXPECT(pup_write_animated_glb(argv[1], mesh, rig, anim) == PUP_INVALID_INPUT);
+      }
+      pup_animation_free(anim);
+      pup_video_free(video);
+      {
+        /* Frames in memory: one frame is not a video. */
+        static uint8_t pixels[16 * 16 * 4];
+        const uint8_t* one[1] = {pixels};
+        pup_video* single = NULL;
+        EXPECT(pup_video_from_rgba(1, 16, 16, one, NULL, 10, &single) == PUP_OK);
+        EXPECT(pup_animate(mesh, rig, single, NULL, &anim) == PUP_INVALID_INPUT);
+        EXPECT(strstr(pup_last_error(), "at least 2") != NULL);
+        pup_video_free(single);
+      }
+    } else {
+      printf("c api: animation skipped (no clips beside the fixtures)\n");
+    }
   }
 
   pup_rig_free(skinned);

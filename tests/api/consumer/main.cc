@@ -1,6 +1,7 @@
 // consumer <mesh> <out.glb>: rigs a mesh through the installed library (the README's example).
 #include <puppeteer/puppeteer.h>
 
+#include <cstddef>
 #include <cstdio>
 
 int main(int argc, char** argv) {
@@ -15,6 +16,7 @@ int main(int argc, char** argv) {
   }
   puppeteer::RigOptions options;
   options.threads = 2;
+  options.memory_budget = std::size_t(1) << 30;  // refused up front (ResourceExhausted) if it cannot fit
   options.progress = [](const std::string& stage, float fraction) { return true; };  // false cancels
   puppeteer::Result<puppeteer::Rig> rig = puppeteer::rig_geometric(mesh.value(), options);
   if (!rig.ok()) {
