@@ -407,4 +407,16 @@ Tensor reprojection_loss(const Tensor& pred, const Tensor& tracks, const Tensor&
   return mean(div(num, safe));
 }
 
+Tensor view_depth_drift(const Camera& cam, const Tensor& points) {
+  const char* where = "anim.view_depth_drift";
+  check_float(points, where, "points");
+  PUP_CHECK(points.dim() == 3 && points.size(2) == 3 && points.size(1) > 0, where, "points: got ", points.str(),
+            ", expected [T, N > 0, 3]");
+  const int64_t T = points.size(0);
+  if (T < 2) return scalar(0.0, points.dtype());
+  Tensor z = mean(select(transform_points_view(cam, points), -1, 2), {1});  // [T]
+  Tensor rel = sub(div(slice(z, 0, 1, T), slice(z, 0, 0, 1)), 1.0);
+  return mean(square(rel));
+}
+
 }  // namespace pup::anim

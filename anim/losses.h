@@ -5,6 +5,7 @@
 // first (rendered / predicted) inputs; targets, masks and visibilities are constants.
 #include <cstdint>
 
+#include "anim/camera.h"
 #include "core/tensor.h"
 
 namespace pup::anim {
@@ -45,5 +46,13 @@ Tensor flow_loss(const Tensor& screen, const Tensor& faces, const Tensor& pix_to
 // sum_n w ||d||^2 / sum_n w, mean over frames; w [N] (visibility) or [T, N] (visibility x track
 // confidence). A frame with no weight contributes 0. Composed of core ops.
 Tensor reprojection_loss(const Tensor& pred, const Tensor& tracks, const Tensor& weight);
+
+// Not in the reference: how far the points [T, N, 3] (world) drift along the camera's view axis,
+// relative to frame 0. With z_t the mean camera-space Z of frame t's points, the mean over frames
+// 1..T-1 of (z_t / z_0 - 1)^2. A silhouette barely changes when the whole body slides along the
+// view ray (only its scale does, by z_0 / z_t), so masks and 2D tracks leave that direction
+// almost free; the ratio is what the image scale sees, so the term is independent of the camera
+// distance. Composed of core ops; 0 for T = 1.
+Tensor view_depth_drift(const Camera& cam, const Tensor& points);
 
 }  // namespace pup::anim

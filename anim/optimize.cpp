@@ -82,6 +82,15 @@ struct Problem {
   double rest_prior = 0;
   DepthRange zr, mr;
   bool have_ranges = false;
+  // Frame 0 is the fixed rest pose. Unless depth or flow need its images, only frames 1..T-1
+  // are rendered and frame 0's constant share of each image term is added back, so the values
+  // are those of the full video.
+  bool skip_frame0 = false;
+  Tensor mask_rest, rgb_rest;     // targets of frames 1..T-1
+  double mask0 = 0, rgb0 = 0;     // frame 0's mask BCE and masked RGB loss
+  double rgb_w_rest = 1, rgb_w0 = 0;  // shares of the mask area: frames 1..T-1, frame 0
+  bool have_frame0 = false;
+  std::shared_ptr<RenderWorkspace> workspace = make_render_workspace();
 };
 
 // Non-finite track positions are a tracker's way of saying "lost": weight 0, position 0.
@@ -200,6 +209,11 @@ Problem prepare(const RiggedMesh& rig, const VideoTargets& vid, const OptimizeOp
   // role at weight 1, so the tracks still start at their ratio of a data term rather than of 0.
   PUP_CHECK(o.rest_prior >= 0, where, "rest_prior: got ", o.rest_prior, ", expected >= 0");
   P.rest_prior = o.rest_prior;
+  P.skip_frame0 = !P.use_depth && !P.use_flow;
+  if (P.skip_frame0) {
+    P.mask_rest = slice(P.mask, 0, 1, T).contiguous();
+    if (P.use_rgb) P.rgb_rest = slice(P.rgb, 0, 1, T).contiguous();
+  }
   if (P.use_rgb) P.reference = "rgb";
   else if (P.use_mask) P.reference = "mask";
   else if (P.use_joint) P.reference = "proj_joint";
@@ -264,6 +278,7 @@ struct Eval {
   Tensor total;
   std::vector<std::pair<std::string, Tensor>> terms;  // unweighted data terms
   Tensor reg;                                           // weighted regulariser sum
+  Tensor drift;                                         // unweighted depth drift (when on)
 };
 
 Eval evaluate(Problem& P, const RiggedMesh& rig, const VideoTargets& vid, const OptimizeOptions& o, const Params& p,
@@ -287,11 +302,36 @@ Eval evaluate(Problem& P, const RiggedMesh& rig, const VideoTargets& vid, const 
     ro.silhouette = P.use_mask;
     ro.depth = P.use_depth;
     ro.bary = P.use_flow;
-    r = render(verts, P.faces, P.use_rgb ? P.colors : Tensor(), vid.camera, ro);
+    ro.pix_to_face = P.use_flow;
+    const Tensor colors = P.use_rgb ? P.colors : Tensor();
+    if (P.skip_frame0 && !P.have_frame0) {
+      NoGrad ng;
+      Render r0 = render(slice(verts, 0, 0, 1).detach(), P.faces, colors, vid.camera, ro);
+      const Tensor m0 = slice(P.mask, 0, 0, 1);
+      if (P.use_mask) P.mask0 = mask_bce(r0.silhouette, m0).item();
+      if (P.use_rgb) {
+        P.rgb0 = masked_rgb_loss(r0.rgb, slice(P.rgb, 0, 0, 1), m0).item();
+        const double a0 = sum(m0).item(), all = sum(P.mask).item();
+        P.rgb_w0 = all > 0 ? a0 / all : 0;
+        P.rgb_w_rest = all > 0 ? (all - a0) / all : 1;
+      }
+      P.have_frame0 = true;
+    }
+    ro.workspace = P.workspace;
+    r = render(P.skip_frame0 ? slice(verts, 0, 1, P.T) : verts, P.faces, colors, vid.camera, ro);
   }
   Phase ph(tm, tm.losses, 2);
-  if (P.use_rgb) e.terms.emplace_back("rgb", masked_rgb_loss(r.rgb, P.rgb, P.mask));
-  if (P.use_mask) e.terms.emplace_back("mask", mask_bce(r.silhouette, P.mask));
+  if (P.skip_frame0) {
+    const double Td = double(P.T);
+    if (P.use_rgb)
+      e.terms.emplace_back("rgb", add(mul(masked_rgb_loss(r.rgb, P.rgb_rest, P.mask_rest), P.rgb_w_rest),
+                                      P.rgb0 * P.rgb_w0));
+    if (P.use_mask)
+      e.terms.emplace_back("mask", add(mul(mask_bce(r.silhouette, P.mask_rest), (Td - 1) / Td), P.mask0 / Td));
+  } else {
+    if (P.use_rgb) e.terms.emplace_back("rgb", masked_rgb_loss(r.rgb, P.rgb, P.mask));
+    if (P.use_mask) e.terms.emplace_back("mask", mask_bce(r.silhouette, P.mask));
+  }
   if (P.use_depth) {
     // Frame 0 is the fixed rest pose, so its zbuf, and with it the normalisation, never changes.
     if (!P.have_ranges) {
@@ -311,6 +351,8 @@ Eval evaluate(Problem& P, const RiggedMesh& rig, const VideoTargets& vid, const 
     e.terms.emplace_back("proj_vert", reprojection_loss(project_points(vid.camera, index_select(verts, 1, P.vert_ids)),
                                                         P.vert_tracks, P.vert_w));
   e.reg = regularizer_total(regularizers(rig.kin, f.quats, f.root_quats, f.root_trans), o.reg);
+  // The root rotation turns about the origin, so the origin's image follows the root translation.
+  if (o.depth_drift > 0) e.drift = view_depth_drift(vid.camera, unsqueeze(f.root_trans, 1));
   if (P.rest_prior > 0) {
     // |xyz|^2 of a unit quaternion is sin^2(theta / 2): smooth at the identity, unlike theta^2.
     Tensor lq = slice(slice(f.quats, 0, 1, P.T), -1, 0, 3), rq = slice(slice(f.root_quats, 0, 1, P.T), -1, 0, 3);
@@ -346,8 +388,14 @@ AnimationResult optimize_animation(const RiggedMesh& rig, const VideoTargets& vi
   const char* where = "anim.optimize_animation";
   PUP_CHECK(opts.iters >= 0, where, "iters: got ", opts.iters, ", expected >= 0");
   PUP_CHECK(opts.lr > 0 && opts.min_lr > 0, where, "lr: got ", opts.lr, " / ", opts.min_lr, ", expected > 0");
+  PUP_CHECK(opts.depth_drift >= 0, where, "depth_drift: got ", opts.depth_drift, ", expected >= 0");
+  PUP_CHECK(opts.lr_masks >= 0, where, "lr_masks: got ", opts.lr_masks, ", expected >= 0");
   Problem P = prepare(rig, video, opts);
   const int64_t T = P.T, J = P.J;
+  // The schedule's peak: lr_masks when there is no RGB term.
+  OptimizeOptions sched = opts;
+  sched.progress = nullptr;
+  if (!P.use_rgb && opts.lr_masks > 0) sched.lr = opts.lr_masks;
   AnimationResult res;
   Timing tm;
 
@@ -358,13 +406,14 @@ AnimationResult optimize_animation(const RiggedMesh& rig, const VideoTargets& vi
   Params best = clone_params(p, false);
   double best_loss = std::numeric_limits<double>::infinity();
   int patience = 0;
-  Optim m = make_optimizer(p, opts);
+  Optim m = make_optimizer(p, sched);
   std::vector<std::pair<std::string, double>> weights;
+  double drift_weight = 0;
   const auto start = Clock::now();
 
   auto reset = [&] {
     restore(p, best);
-    m = make_optimizer(p, opts);
+    m = make_optimizer(p, sched);
     patience = 0;
     ++res.resets;
   };
@@ -375,6 +424,13 @@ AnimationResult optimize_animation(const RiggedMesh& rig, const VideoTargets& vi
       for (const auto& [k, v] : e.terms) res.initial_terms.emplace_back(k, v.item());
       weights = calibrate_loss_weights(res.initial_terms, opts.ratios, P.reference);
       res.calibration = weights;
+      // The drift term is 0 at the rest pose, so it cannot be calibrated from its own value: it
+      // is scaled by the reference term instead, like a ratio.
+      double ref0 = 0;
+      for (const auto& [k, v] : res.initial_terms)
+        if (k == P.reference) ref0 = v;
+      drift_weight = opts.depth_drift * (std::isfinite(ref0) && ref0 > 1e-8 ? ref0 : 1.0);
+      if (opts.depth_drift > 0) res.calibration.emplace_back("depth_drift", drift_weight);
     }
     auto ph_total = std::make_unique<Phase>(tm, tm.losses, 2);
     Tensor total = e.reg;
@@ -383,6 +439,11 @@ AnimationResult optimize_animation(const RiggedMesh& rig, const VideoTargets& vi
       Tensor wt = mul(e.terms[k].second, weights[k].second);
       shown.emplace_back(e.terms[k].first, wt.item());
       total = add(total, wt);
+    }
+    if (e.drift.defined()) {
+      Tensor wd = mul(e.drift, drift_weight);
+      shown.emplace_back("depth_drift", wd.item());
+      total = add(total, wd);
     }
     shown.emplace_back("reg", e.reg.item());
     double L = total.item();

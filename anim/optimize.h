@@ -64,6 +64,11 @@ struct OptimizeProgress {
 struct OptimizeOptions {
   int iters = 200;             // the reference demo's --iter
   double lr = 2e-3, min_lr = 1e-5;
+  // Not in the reference: the peak lr when there is no RGB term (masks + tracks), 0: lr. On the
+  // eight ../shared/clips cases (128^2, 120 iterations, built-in tracks) 5e-3 lowered the mean 2D
+  // joint error from 10.99 to 10.70 px and the 3D vertex error from 0.0557 to 0.0548; 1e-2 gave
+  // 10.89 px and 0.0559. The reference's 2e-3 stays for RGB, where it was tuned.
+  double lr_masks = 5e-3;
   int warmup = 20;
   double weight_decay = 0.01;  // AdamW, on quaternions and translations as the reference does
   double clip_norm = 1.0;
@@ -78,6 +83,19 @@ struct OptimizeOptions {
   // ground-truth tracks) weights 1 and 10 did not lower the 3D error, and on the synthetic tube
   // it tripled it.
   double rest_prior = 0;
+  // Not in the reference: a prior against the root sliding along the view ray, which masks and 2D
+  // tracks barely see (the silhouette only changes scale). The term is view_depth_drift
+  // (anim/losses.h) of the normalised frame's origin, which the root translation moves and the
+  // root rotation (about that origin) leaves in place: the mean over frames 1..T-1 of the squared
+  // relative change of its camera-space depth against frame 0. Its weight is depth_drift x the
+  // reference term's iteration-0 value (the term itself starts at 0, so it cannot be calibrated
+  // from its own value) and it is listed in AnimationResult::calibration as "depth_drift". 0: off.
+  // On the eight ../shared/clips cases (masks + built-in tracks, 128^2, 120 iterations, with
+  // lr_masks 5e-3) weights 30 / 100 / 300 gave a mean 3D vertex error of 0.0497 / 0.0492 /
+  // 0.0495 against 0.0548 without, and a 2D joint error of 10.67 / 10.63 / 10.61 px against
+  // 10.70 (Fox_Walk 0.0708 -> 0.0583). The same prior on the skeleton's mean depth instead of the
+  // root's lowered the 3D error as much but raised the 2D error with the weight.
+  double depth_drift = 100;
   RasterSettings raster;
   Shading shading;
   // Called after every iteration; return false to cancel (the best parameters so far are kept).

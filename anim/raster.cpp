@@ -17,10 +17,18 @@ namespace {
 
 using detail::RenderSetup;
 
+struct Acc {
+  std::vector<double> ndc, world, normal, color;
+};
+
 // Everything the backward needs, shared by the output nodes of one render.
 struct Ctx {
   RenderSetup s;
   std::vector<int32_t> p2f;  // [T*H*W]
+  // Scratch of render_backward, kept so that a reused Ctx keeps its capacity. The output nodes'
+  // backwards run one after another (the engine is sequential), never at the same time.
+  mutable std::vector<Acc> acc;
+  mutable std::vector<double> gverts;
 };
 
 // The z-buffer pass of one frame: faces binned into tiles, tiles in parallel.
@@ -111,10 +119,8 @@ std::vector<Tensor> render_backward(const Ctx& c, const Tensor& g_rgb, const Ten
   const int64_t bands = T == 1 ? std::min<int64_t>(H, 2) : 1;
   const int64_t items = T * bands;
   const bool need_normals = bool(prgb);
-  struct Acc {
-    std::vector<double> ndc, world, normal, color;
-  };
-  std::vector<Acc> acc(static_cast<size_t>(items));
+  std::vector<Acc>& acc = c.acc;
+  if (acc.size() < size_t(items)) acc.resize(size_t(items));
 #pragma omp parallel for schedule(dynamic, 1) if (T * H * W > (1 << 14))
   for (int64_t it = 0; it < items; ++it) {
     const int64_t t = it / bands, band = it % bands;
@@ -124,6 +130,7 @@ std::vector<Tensor> render_backward(const Ctx& c, const Tensor& g_rgb, const Ten
     a.world.assign(size_t(V * 3), 0.0);
     if (need_normals) a.normal.assign(size_t(V * 3), 0.0);
     if (need_normals && want_colors) a.color.assign(size_t(V * 3), 0.0);
+    else a.color.clear();
     const double* ndc = s.ndc.data() + t * V * 3;
     const double* world = s.world.data() + t * V * 3;
     const double* normals = need_normals ? s.normals.data() + t * V * 3 : nullptr;
@@ -179,7 +186,8 @@ std::vector<Tensor> render_backward(const Ctx& c, const Tensor& g_rgb, const Ten
         }
       }
   }
-  std::vector<double> gverts(size_t(T * V * 3), 0.0);
+  std::vector<double>& gverts = c.gverts;
+  gverts.assign(size_t(T * V * 3), 0.0);
 #pragma omp parallel for schedule(static) if (T > 1 && T * V > (1 << 13))
   for (int64_t t = 0; t < T; ++t) {
     std::vector<double> gndc(size_t(V * 3), 0.0), gnorm(need_normals ? size_t(V * 3) : 0, 0.0);
@@ -207,18 +215,29 @@ std::vector<Tensor> render_backward(const Ctx& c, const Tensor& g_rgb, const Ten
 
 }  // namespace
 
+struct RenderWorkspace {
+  std::shared_ptr<Ctx> ctx;  // reused while no graph of an earlier render still holds it
+  detail::OutputSlots slots;
+};
+
+std::shared_ptr<RenderWorkspace> make_render_workspace() { return std::make_shared<RenderWorkspace>(); }
+
 Render render(const Tensor& verts, const Tensor& faces, const Tensor& colors, const Camera& cam,
               const RenderOptions& opt) {
   const char* where = "anim.render";
-  auto ctx = std::make_shared<Ctx>();
+  RenderWorkspace* ws = opt.workspace.get();
+  std::shared_ptr<Ctx> ctx;
+  if (ws && ws->ctx && ws->ctx.use_count() == 1) ctx = ws->ctx;
+  else ctx = std::make_shared<Ctx>();
+  if (ws) ws->ctx = ctx;
   RenderSetup& s = ctx->s;
-  s = detail::make_setup(verts, faces, colors, cam, opt, where);
+  detail::make_setup_into(s, verts, faces, colors, cam, opt, where);
   const int64_t T = s.T, H = s.H, W = s.W;
   PUP_CHECK(opt.raster.tile_size > 0, where, "tile_size: got ", opt.raster.tile_size, ", expected > 0");
   ctx->p2f.assign(size_t(T * H * W), -1);
   for (int64_t t = 0; t < T; ++t) rasterize_frame(s, t, opt.raster.tile_size, ctx->p2f.data());
 
-  Render out = detail::fragments_and_shading(s, ctx->p2f, opt);
+  Render out = detail::fragments_and_shading(s, ctx->p2f, opt, ws ? &ws->slots : nullptr);
   const bool grad_rgb = opt.rgb && needs_grad({verts, colors});
   const bool grad_geo = needs_grad({verts});
   std::shared_ptr<const Ctx> cc = ctx;

@@ -24,6 +24,7 @@
 // triangles instead; the reference's cameras sit far from the mesh, where this never happens).
 #include <array>
 #include <cstdint>
+#include <memory>
 
 #include "anim/camera.h"
 #include "core/tensor.h"
@@ -48,6 +49,13 @@ struct Shading {
   std::array<double, 3> background{1, 1, 1};     // RGB behind the mesh (the silhouette's is 0)
 };
 
+// Memory a caller that renders the same sizes over and over (the optimiser) lends to render():
+// the previous call's internal buffers and output images are reused when nothing else holds them
+// any more (otherwise fresh ones are made), so a loop stops paying page faults and zero-fills for
+// several T x H x W images per call. One render at a time per workspace.
+struct RenderWorkspace;
+std::shared_ptr<RenderWorkspace> make_render_workspace();
+
 struct RenderOptions {
   RasterSettings raster;
   Shading shading;
@@ -56,11 +64,13 @@ struct RenderOptions {
   bool depth = false;      // zbuf
   bool bary = false;
   bool dists = false;
+  bool pix_to_face = true;  // false: Render::pix_to_face is left undefined (saves an i64 image)
+  std::shared_ptr<RenderWorkspace> workspace;  // optional, see above
 };
 
 // Every tensor has a leading frame axis T; those not requested are undefined.
 struct Render {
-  Tensor pix_to_face;  // [T, H, W] i64, -1 for background
+  Tensor pix_to_face;  // [T, H, W] i64, -1 for background (unless RenderOptions::pix_to_face is off)
   Tensor zbuf;         // [T, H, W]
   Tensor bary;         // [T, H, W, 3]
   Tensor dists;        // [T, H, W]

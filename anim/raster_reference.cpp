@@ -74,10 +74,10 @@ Render render_reference(const Tensor& verts, const Tensor& faces, const Tensor& 
   // Fragments (every field the shading needs), then the shading from tensor ops.
   RenderOptions geo = opt;
   geo.rgb = false;
-  geo.depth = geo.bary = geo.dists = true;
+  geo.depth = geo.bary = geo.dists = geo.pix_to_face = true;
   Render frag = detail::fragments_and_shading(s, p2f, geo);
   Render out;
-  out.pix_to_face = frag.pix_to_face;
+  if (opt.pix_to_face) out.pix_to_face = frag.pix_to_face;
   if (opt.depth) out.zbuf = frag.zbuf;
   if (opt.bary) out.bary = frag.bary;
   if (opt.dists) out.dists = frag.dists;

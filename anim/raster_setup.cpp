@@ -44,6 +44,12 @@ void RenderSetup::row_range(double lo, double hi, int64_t& r0, int64_t& r1) cons
 RenderSetup make_setup(const Tensor& verts, const Tensor& faces, const Tensor& colors, const Camera& cam,
                        const RenderOptions& opt, const char* where) {
   RenderSetup s;
+  make_setup_into(s, verts, faces, colors, cam, opt, where);
+  return s;
+}
+
+void make_setup_into(RenderSetup& s, const Tensor& verts, const Tensor& faces, const Tensor& colors,
+                     const Camera& cam, const RenderOptions& opt, const char* where) {
   PUP_CHECK(verts.defined() && is_compute_float(verts.dtype()), where, "verts: expected f32 or f64");
   PUP_CHECK((verts.dim() == 3 || verts.dim() == 2) && verts.size(-1) == 3, where, "verts shape: got ",
             shape_str(verts.shape()), ", expected [T, V, 3] or [V, 3]");
@@ -54,14 +60,17 @@ RenderSetup make_setup(const Tensor& verts, const Tensor& faces, const Tensor& c
                 faces.dim() == 2 && faces.size(1) == 3,
             where, "faces: got ", faces.defined() ? faces.str() : "undefined", ", expected i64/i32 [F, 3]");
   s.F = faces.size(0);
-  std::vector<int64_t> fi = faces.to_vector<int64_t>();
-  s.faces.resize(size_t(s.F));
-  for (int64_t f = 0; f < s.F; ++f)
-    for (int k = 0; k < 3; ++k) {
-      int64_t v = fi[size_t(3 * f + k)];
-      PUP_CHECK(v >= 0 && v < s.V, where, "face ", f, " vertex index: got ", v, ", expected in [0, ", s.V, ")");
-      s.faces[size_t(f)][size_t(k)] = int32_t(v);
-    }
+  {
+    const Tensor fc = faces.to(DType::I64).contiguous();
+    const int64_t* fi = fc.data<int64_t>();
+    s.faces.resize(size_t(s.F));
+    for (int64_t f = 0; f < s.F; ++f)
+      for (int k = 0; k < 3; ++k) {
+        int64_t v = fi[3 * f + k];
+        PUP_CHECK(v >= 0 && v < s.V, where, "face ", f, " vertex index: got ", v, ", expected in [0, ", s.V, ")");
+        s.faces[size_t(f)][size_t(k)] = int32_t(v);
+      }
+  }
   PUP_CHECK(cam.width > 0 && cam.height > 0, where, "image size: got ", cam.width, " x ", cam.height);
   s.H = cam.height;
   s.W = cam.width;
@@ -71,7 +80,16 @@ RenderSetup make_setup(const Tensor& verts, const Tensor& faces, const Tensor& c
               where, "colors: got ", colors.str(), ", expected ", dtype_name(s.dtype), "[", s.V, ", 3]");
     s.colors = colors.to_vector<double>();
   }
-  s.world = verts.to_vector<double>();
+  {
+    // Copied in place: the vector keeps its capacity from a previous render.
+    const Tensor vc = verts.detach().contiguous();
+    s.world.resize(size_t(vc.numel()));
+    dispatch_float(vc.dtype(), where, [&](auto tag) {
+      const auto* p = vc.data<decltype(tag)>();
+      for (size_t i = 0; i < s.world.size(); ++i) s.world[i] = double(p[i]);
+      return 0;
+    });
+  }
   for (int i = 0; i < 9; ++i) s.R[i] = cam.R[size_t(i)];
   for (int i = 0; i < 3; ++i) s.Tc[i] = cam.T[size_t(i)];
   s.sy = cam.focal();
@@ -143,7 +161,13 @@ RenderSetup make_setup(const Tensor& verts, const Tensor& faces, const Tensor& c
       }
     }
   }
-  return s;
+}
+
+Tensor reuse_or_empty(Tensor* slot, const Shape& shape, DType dtype) {
+  if (!slot) return empty(shape, dtype);
+  if (!slot->defined() || slot->shape() != shape || slot->dtype() != dtype || slot->storage().use_count() > 1)
+    *slot = empty(shape, dtype);
+  return make_view(*slot, shape, slot->strides(), 0);
 }
 
 namespace {
@@ -151,7 +175,7 @@ namespace {
 template <class T>
 void fragments_typed(const RenderSetup& s, const std::vector<int32_t>& p2f, const RenderOptions& opt, Render& out) {
   const int64_t T_ = s.T, H = s.H, W = s.W, N = T_ * H * W;
-  int64_t* faces_out = out.pix_to_face.data<int64_t>();
+  int64_t* faces_out = opt.pix_to_face ? out.pix_to_face.data<int64_t>() : nullptr;
   T* zbuf = opt.depth ? out.zbuf.data<T>() : nullptr;
   T* bary = opt.bary ? out.bary.data<T>() : nullptr;
   T* dists = opt.dists ? out.dists.data<T>() : nullptr;
@@ -166,7 +190,7 @@ void fragments_typed(const RenderSetup& s, const std::vector<int32_t>& p2f, cons
     for (int64_t x = 0; x < W; ++x) {
       const int64_t p = row * W + x;
       const int32_t f = p2f[size_t(p)];
-      faces_out[p] = f;
+      if (faces_out) faces_out[p] = f;
       if (f < 0) {
         if (zbuf) zbuf[p] = T(-1);
         if (bary) bary[3 * p] = bary[3 * p + 1] = bary[3 * p + 2] = T(-1);
@@ -205,15 +229,17 @@ void fragments_typed(const RenderSetup& s, const std::vector<int32_t>& p2f, cons
 
 }  // namespace
 
-Render fragments_and_shading(const RenderSetup& s, const std::vector<int32_t>& p2f, const RenderOptions& opt) {
+Render fragments_and_shading(const RenderSetup& s, const std::vector<int32_t>& p2f, const RenderOptions& opt,
+                             OutputSlots* slots) {
   const int64_t T = s.T, H = s.H, W = s.W;
   Render out;
-  out.pix_to_face = empty({T, H, W}, DType::I64);
-  if (opt.depth) out.zbuf = empty({T, H, W}, s.dtype);
-  if (opt.bary) out.bary = empty({T, H, W, 3}, s.dtype);
-  if (opt.dists) out.dists = empty({T, H, W}, s.dtype);
-  if (opt.silhouette) out.silhouette = empty({T, H, W}, s.dtype);
-  if (opt.rgb) out.rgb = empty({T, H, W, 3}, s.dtype);
+  auto slot = [&](Tensor OutputSlots::*m) { return slots ? &(slots->*m) : nullptr; };
+  if (opt.pix_to_face) out.pix_to_face = reuse_or_empty(slot(&OutputSlots::pix_to_face), {T, H, W}, DType::I64);
+  if (opt.depth) out.zbuf = reuse_or_empty(slot(&OutputSlots::zbuf), {T, H, W}, s.dtype);
+  if (opt.bary) out.bary = reuse_or_empty(slot(&OutputSlots::bary), {T, H, W, 3}, s.dtype);
+  if (opt.dists) out.dists = reuse_or_empty(slot(&OutputSlots::dists), {T, H, W}, s.dtype);
+  if (opt.silhouette) out.silhouette = reuse_or_empty(slot(&OutputSlots::silhouette), {T, H, W}, s.dtype);
+  if (opt.rgb) out.rgb = reuse_or_empty(slot(&OutputSlots::rgb), {T, H, W, 3}, s.dtype);
   dispatch_float(s.dtype, "anim.render", [&](auto tag) {
     fragments_typed<decltype(tag)>(s, p2f, opt, out);
     return 0;

@@ -34,9 +34,21 @@ struct RenderSetup {
 
 RenderSetup make_setup(const Tensor& verts, const Tensor& faces, const Tensor& colors, const Camera& cam,
                        const RenderOptions& opt, const char* where);
+// The same into an existing setup, whose vectors keep their capacity.
+void make_setup_into(RenderSetup& s, const Tensor& verts, const Tensor& faces, const Tensor& colors,
+                     const Camera& cam, const RenderOptions& opt, const char* where);
 
-// Fragments, silhouette and (if opt.rgb) the shaded image from a finished z-buffer.
-Render fragments_and_shading(const RenderSetup& s, const std::vector<int32_t>& p2f, const RenderOptions& opt);
+// Output images kept between renders: a slot is handed out again (as a fresh tensor on the same
+// storage, so no autograd state carries over) when only the slot still holds its storage.
+struct OutputSlots {
+  Tensor pix_to_face, zbuf, bary, dists, silhouette, rgb;
+};
+Tensor reuse_or_empty(Tensor* slot, const Shape& shape, DType dtype);
+
+// Fragments, silhouette and (if opt.rgb) the shaded image from a finished z-buffer; images come
+// from `slots` when given.
+Render fragments_and_shading(const RenderSetup& s, const std::vector<int32_t>& p2f, const RenderOptions& opt,
+                             OutputSlots* slots = nullptr);
 
 // Adjoints of frame t's vertex normals and of its NDC projection, added into gworld [V*3].
 void vertex_normals_backward(const RenderSetup& s, int64_t t, const double* gnormal, double* gworld);

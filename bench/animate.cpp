@@ -4,7 +4,7 @@
 // whole optimiser for N iterations (setup, frame-0 visibility, calibration included) and reports
 // s_per_iter (steady-state iterations, from the progress callback's timestamps) and setup_s; the
 // goal is 200 iterations < 5 min on 2 cores.
-//   bench_animate --benchmark_filter='optimize/5'    (a quick look)
+//   bench_animate --benchmark_filter='optimize/5'    (a quick look; optimize/10/1 for 1-thread CPU s)
 //   bench_animate --benchmark_filter='optimize/200'  (the goal run, several minutes)
 #include <benchmark/benchmark.h>
 
@@ -12,6 +12,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <ctime>
 
 #include "anim/camera.h"
 #include "anim/kinematics.h"
@@ -112,10 +113,17 @@ Problem make_problem() {
   return p;
 }
 
+// Process CPU seconds (all threads): on a shared machine the wall clock mostly measures the load.
+double cpu_now() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return double(ts.tv_sec) + 1e-9 * double(ts.tv_nsec);
+}
+
 void BM_optimize(benchmark::State& st) {
   omp_set_num_threads(int(st.range(1)));
   static Problem p = make_problem();
-  double per_iter = 0, setup = 0, loss = 0;
+  double per_iter = 0, setup = 0, loss = 0, cpu_per_iter = 0;
   for (auto _ : st) {
     OptimizeOptions o;
     o.iters = int(st.range(0));
@@ -123,10 +131,13 @@ void BM_optimize(benchmark::State& st) {
     std::chrono::steady_clock::time_point first{};
     int first_iter = -1, last_iter = -1;
     std::chrono::steady_clock::time_point last{};
+    double cpu_first = 0, cpu_last = 0;
     o.progress = [&](const OptimizeProgress& pr) {
       auto now = std::chrono::steady_clock::now();
-      if (first_iter < 0) first = now, first_iter = pr.iter;
+      const double c = cpu_now();
+      if (first_iter < 0) first = now, first_iter = pr.iter, cpu_first = c;
       last = now;
+      cpu_last = c;
       last_iter = pr.iter;
       return true;
     };
@@ -135,8 +146,10 @@ void BM_optimize(benchmark::State& st) {
     setup = std::chrono::duration<double>(first - start).count();
     per_iter = last_iter > first_iter ? std::chrono::duration<double>(last - first).count() / (last_iter - first_iter)
                                       : setup;
+    cpu_per_iter = last_iter > first_iter ? (cpu_last - cpu_first) / (last_iter - first_iter) : 0;
   }
   st.counters["s_per_iter"] = per_iter;
+  st.counters["cpu_s_per_iter"] = cpu_per_iter;
   st.counters["setup_s"] = setup;
   st.counters["est_200_iters_s"] = setup + 200 * per_iter;
   st.counters["best_loss"] = loss;
@@ -144,6 +157,7 @@ void BM_optimize(benchmark::State& st) {
 BENCHMARK(BM_optimize)
     ->Args({5, 2})
     ->Args({5, 1})
+    ->Args({10, 1})
     ->Args({200, 2})
     ->Unit(benchmark::kSecond)
     ->Iterations(1)

@@ -79,3 +79,5 @@ fi
 echo
 echo "settings: --no-rgb --size $size --iters $iters --threads $threads, masks + built-in LK tracks, from the rest pose;"
 echo "errors averaged over frames 1..T-1; 2D in pixels at the clips' 512^2, 3D in normalised units. Reports: $out"
+# Times mean little without the machine's load (shared 2-core VMs).
+echo "load average at the end: $(cut -d' ' -f1-3 /proc/loadavg 2>/dev/null || echo unknown)"

@@ -200,3 +200,24 @@ TEST_CASE("anim.losses: reprojection weights and gradient") {
   CHECK_GRAD([&](const V& v) { return reprojection_loss(v[0], tr, w); }, {p});
   CHECK_THROWS(reprojection_loss(p, tr, ones({5}, DType::F64)));
 }
+
+TEST_CASE("anim.losses: view depth drift value and gradient") {
+  // Front camera at z = 2 looking down -z: camera-space Z = 2 - z. Frame means 2, 2.2 and 1.6.
+  const Camera front = named_view("front", 64);
+  Tensor p = from_vector<double>({0.1, 0.2, 0.3, -0.1, 0.0, -0.3,   //
+                                  0.5, 0.0, -0.1, 0.2, 0.3, -0.3,   //
+                                  0.0, 0.0, 0.5, 0.1, -0.2, 0.3},
+                                 {3, 2, 3});
+  CHECK(view_depth_drift(front, p).item() == Approx((0.01 + 0.04) / 2).epsilon(1e-12));
+  // Sliding sideways (x, y) keeps the depth: no penalty.
+  Tensor side = from_vector<double>({0.0, 0.0, 0.1, 0.0, 0.0, -0.1, 0.4, -0.3, 0.1, 0.4, -0.3, -0.1}, {2, 2, 3});
+  CHECK(view_depth_drift(front, side).item() == Approx(0).margin(1e-15));
+  CHECK(view_depth_drift(front, rand64({1, 4, 3}, 61, -0.3, 0.3)).item() == 0);
+  CHECK_THROWS_WITH(view_depth_drift(front, rand64({3, 4}, 62, 0, 1)), Catch::Contains("[T, N > 0, 3]"));
+  // An oblique camera (every world axis moves the depth), and points handed in transposed.
+  const Camera cam = look_at_camera({1.2, 0.7, 1.5}, {0, 0, 0}, {0, 1, 0}, 64);
+  Tensor x = rand64({4, 5, 3}, 63, -0.4, 0.4);
+  CHECK_GRAD([&](const V& v) { return view_depth_drift(cam, v[0]); }, {x});
+  Tensor xt = rand64({4, 3, 5}, 64, -0.4, 0.4);
+  CHECK_GRAD([&](const V& v) { return view_depth_drift(cam, transpose(v[0], 1, 2)); }, {xt});
+}

@@ -9,6 +9,7 @@
 #include <omp.h>
 #endif
 
+#include "anim/losses.h"
 #include "anim/optimize.h"
 #include "anim/visibility.h"
 #include "anim_test_util.h"
@@ -138,7 +139,11 @@ TEST_CASE("anim.optimize: lr schedule of animation_small") {
   AnimationResult res = optimize_animation(s.rig, s.video, r);
   REQUIRE(res.resets == 0);
   REQUIRE(res.lr_history.size() == 12);
-  for (size_t k = 0; k < 12; ++k) CHECK(res.lr_history[k] == Approx(schedule_lr(r, int64_t(k))).epsilon(1e-6));
+  // Without an RGB term the schedule peaks at lr_masks instead of lr.
+  OptimizeOptions peak = r;
+  peak.lr = r.lr_masks;
+  REQUIRE(peak.lr != r.lr);
+  for (size_t k = 0; k < 12; ++k) CHECK(res.lr_history[k] == Approx(schedule_lr(peak, int64_t(k))).epsilon(1e-6));
 }
 
 TEST_CASE("anim.optimize: recovers a known motion from masks and tracks") {
@@ -159,9 +164,12 @@ TEST_CASE("anim.optimize: recovers a known motion from masks and tracks") {
                                  << r.best_iter << ", resets " << r.resets);
   for (auto& [k, v] : r.calibration) WARN("weight " << k << " = " << v);
   for (auto& [k, v] : r.timing) WARN("time " << k << " " << v << " s");
-  CHECK(r.calibration.size() == 3);  // mask (the reference without RGB), joints, vertices
+  // Mask (the reference without RGB), joints, vertices, then the depth-drift prior.
+  REQUIRE(r.calibration.size() == 4);
   CHECK(r.calibration[0].first == "mask");
   CHECK(r.calibration[0].second == 1.0);
+  CHECK(r.calibration[3].first == "depth_drift");
+  CHECK(r.calibration[3].second == Approx(o.depth_drift * r.initial_terms[0].second));
   // Measured: 0.00095 against a rest-pose error of 0.092 (1 %); the bound leaves a 10x margin.
   CHECK(err < 0.1 * rest_err);
   CHECK(r.best_loss < r.loss_history[0] * 0.2);
@@ -202,7 +210,7 @@ TEST_CASE("anim.optimize: depth and flow targets join the calibration") {
   AnimationResult res = optimize_animation(s.rig, s.video, fast_options(40));
   std::vector<std::string> names;
   for (auto& [k, v] : res.calibration) names.push_back(k);
-  CHECK(names == std::vector<std::string>{"mask", "depth", "flow", "proj_joint", "proj_vert"});
+  CHECK(names == std::vector<std::string>{"mask", "depth", "flow", "proj_joint", "proj_vert", "depth_drift"});
   for (auto& [k, v] : res.initial_terms) {
     INFO(k << " = " << v);
     CHECK(std::isfinite(v));
@@ -314,4 +322,52 @@ TEST_CASE("anim.optimize: cancellation, determinism and input checks") {
   bad = s.video;
   bad.vert_track_ids = full({bad.vert_tracks.size(1)}, 1e6, DType::I64);
   CHECK_THROWS(optimize_animation(s.rig, bad, d));
+}
+
+TEST_CASE("anim.optimize: frame 0 is rendered once, the terms keep their full-video values") {
+  // Only frames 1..T-1 are rendered per iteration; frame 0's share is added back as a constant.
+  const int64_t T = 4, S = 40;
+  Synthetic s = synthetic(T, S);
+  const int64_t Vn = s.rig.vertices.size(0);
+  std::vector<float> col;
+  for (int64_t i = 0; i < Vn; ++i) col.insert(col.end(), {0.2f + 0.6f * float(i % 5) / 4, 0.5f, 0.9f - 0.05f * float(i % 7)});
+  s.rig.colors = from_vector<float>(col, {Vn, 3});
+  RenderOptions ro;
+  s.video.rgb = render(s.gt_verts, s.rig.faces, s.rig.colors, s.video.camera, ro).rgb.detach();
+  OptimizeOptions o = fast_options(2);
+  o.depth_drift = 0;
+  AnimationResult r = optimize_animation(s.rig, s.video, o);
+  Render rest = render(expand(unsqueeze(s.rig.vertices, 0), {T, -1, -1}).contiguous(), s.rig.faces, s.rig.colors,
+                       s.video.camera, ro);
+  REQUIRE(r.initial_terms.size() == 4);
+  CHECK(r.initial_terms[0].first == "rgb");
+  CHECK(r.initial_terms[0].second == Approx(masked_rgb_loss(rest.rgb, s.video.rgb, s.video.mask).item()).epsilon(1e-5));
+  CHECK(r.initial_terms[1].first == "mask");
+  CHECK(r.initial_terms[1].second == Approx(mask_bce(rest.silhouette, s.video.mask).item()).epsilon(1e-5));
+  CHECK(r.initial_terms[1].second > 0.01);
+}
+
+TEST_CASE("anim.optimize: the depth-drift term holds the root's distance to the camera") {
+  // Masks only: the truth moves in the image plane, nothing pins its depth but the scale of the
+  // silhouette. With the term on, the fitted root translation drifts less along the view axis.
+  const int64_t T = 5;
+  Synthetic s = synthetic(T, 64);
+  s.video.joint_tracks = Tensor();
+  s.video.vert_tracks = Tensor();
+  s.video.vert_track_ids = Tensor();
+  auto drift_of = [&](double w) {
+    OptimizeOptions o = fast_options(40);
+    o.depth_drift = w;
+    AnimationResult r = optimize_animation(s.rig, s.video, o);
+    return std::make_pair(r, view_depth_drift(s.video.camera, unsqueeze(r.root_trans, 1)).item());
+  };
+  auto [off, d_off] = drift_of(0);
+  auto [on, d_on] = drift_of(1000);
+  WARN("depth drift off " << d_off << ", on " << d_on);
+  // Calibrated against the mask term's iteration-0 value, like the ratios.
+  REQUIRE(on.calibration.size() == 2);
+  CHECK(on.calibration[1].first == "depth_drift");
+  CHECK(on.calibration[1].second == Approx(1000 * on.initial_terms[0].second));
+  CHECK(off.calibration.size() == 1);
+  CHECK(d_on < 0.5 * d_off);
 }

@@ -337,3 +337,52 @@ TEST_CASE("anim.raster: vertex normals match PyTorch3D's area weighting") {
   CHECK(n.at({0, 1}) == Approx(s));
   CHECK(n.at({0, 2}) == Approx(s));
 }
+
+TEST_CASE("anim.raster: a workspace reuses buffers without changing results") {
+  SmallMesh m = small_mesh(21, 10);
+  Camera c = named_view("front_left", 48);
+  auto frames = [&](double s) { return stack({m.verts, mul(m.verts, s)}, 0); };
+  // Gradients of a fixed weighting of every output, with or without a workspace.
+  auto run = [&](const Tensor& verts, const std::shared_ptr<RenderWorkspace>& ws, Render* keep) {
+    Tensor v = verts.clone().requires_grad_();
+    Tensor col = m.colors.clone().requires_grad_();
+    RenderOptions o = all_outputs();
+    o.workspace = ws;
+    Render r = render(v, m.faces, col, c, o);
+    Generator g(5);
+    Tensor loss = add(add(sum(mul(r.rgb, uniform(r.rgb.shape(), -1, 1, g, DType::F64))),
+                          sum(mul(r.silhouette, uniform(r.silhouette.shape(), -1, 1, g, DType::F64)))),
+                      sum(mul(r.zbuf, uniform(r.zbuf.shape(), -1, 1, g, DType::F64))));
+    loss.backward();
+    if (keep) *keep = r;
+    return std::vector<Tensor>{r.rgb.detach().clone(), r.silhouette.detach().clone(), r.pix_to_face.clone(),
+                               v.grad(), col.grad()};
+  };
+  auto ws = make_render_workspace();
+  auto fresh_a = run(frames(0.9), nullptr, nullptr), fresh_b = run(frames(1.1), nullptr, nullptr);
+  Render held;
+  auto a1 = run(frames(0.9), ws, &held);
+  const Tensor held_rgb = held.rgb.detach().clone();
+  // The first render's images are still held: the second must not write into them.
+  auto b1 = run(frames(1.1), ws, nullptr);
+  CHECK(test::max_abs_diff(held.rgb, held_rgb) == 0);
+  held = Render();
+  // Now nothing holds them: reused, and still the same values as fresh buffers.
+  auto a2 = run(frames(0.9), ws, nullptr);
+  auto b2 = run(frames(1.1), ws, nullptr);
+  for (size_t i = 0; i < fresh_a.size(); ++i) {
+    CHECK(test::max_abs_diff(a1[i], fresh_a[i]) == 0);
+    CHECK(test::max_abs_diff(a2[i], fresh_a[i]) == 0);
+    CHECK(test::max_abs_diff(b1[i], fresh_b[i]) == 0);
+    CHECK(test::max_abs_diff(b2[i], fresh_b[i]) == 0);
+  }
+  CHECK(test::max_abs_diff(fresh_a[1], fresh_b[1]) > 0);  // the two poses differ
+  // Without pix_to_face the other images are unchanged.
+  RenderOptions o = all_outputs();
+  o.pix_to_face = false;
+  o.workspace = ws;
+  Render r = render(frames(0.9), m.faces, m.colors, c, o);
+  CHECK_FALSE(r.pix_to_face.defined());
+  CHECK(test::max_abs_diff(r.rgb, fresh_a[0]) == 0);
+  CHECK_FALSE(render_reference(frames(0.9), m.faces, m.colors, c, o).pix_to_face.defined());
+}
