@@ -199,5 +199,8 @@ if(PUP_BUILD_TESTS)
     -DSRC=${CMAKE_CURRENT_SOURCE_DIR} -DWORK=${CMAKE_CURRENT_BINARY_DIR}/api_install_test
     -DCXX=${CMAKE_CXX_COMPILER} "-DLINK_FLAGS=$<$<BOOL:${PUP_SANITIZE}>:-fsanitize=address,undefined>"
     -P ${CMAKE_CURRENT_SOURCE_DIR}/api/install_test.cmake)
+  add_test(NAME cli.readme_snippets COMMAND ${CMAKE_COMMAND} -DSRC=${CMAKE_CURRENT_SOURCE_DIR}
+    -DWORK=${CMAKE_CURRENT_BINARY_DIR}/readme_snippets -DCXX=${CMAKE_CXX_COMPILER}
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/api/readme_snippets.cmake)
 endif()
 # ==== END puppeteer_api ====

@@ -61,6 +61,11 @@ TEST_CASE("cli.animate: usage errors exit 1, bad input exits 2") {
   CHECK(r.code == 1);
   r = test::puppeteer("animate a.glb --video v -o o.glb --iters -3");
   CHECK(r.code == 1);
+  r = test::puppeteer("animate a.glb --video v -o o.glb --depth-drift -1");
+  CHECK(r.code == 1);
+  CHECK(r.out.find("--depth-drift") != std::string::npos);
+  r = test::puppeteer("animate a.glb --video v -o o.glb --lr-masks 0");
+  CHECK(r.code == 1);
   fs::path missing = test::scratch("animate", "missing.glb");
   r = test::puppeteer("animate " + q(missing) + " --video v -o " + q(test::scratch("animate", "o.glb")));
   CHECK(r.code == 2);
@@ -163,6 +168,16 @@ TEST_CASE("cli.animate: a short Penguin clip beats the rest pose and exports a v
   r = test::puppeteer("animate " + q(out) + " --video " + q(frames) + " --masks " + q(masks) +
                       " --no-rgb --size 32 --iters 1 --vertex-tracks 0 -o " + q(frames / "frame_0000.png"));
   CHECK(r.code == 2);
+
+  // The depth-drift prior is on by default in masks + tracks mode and --depth-drift 0 removes it.
+  const std::string quick = "animate " + q(out) + " --video " + q(frames) + " --masks " + q(masks) +
+                            " --no-rgb --size 32 --iters 2 --vertex-tracks 0 --json -o ";
+  r = test::puppeteer(quick + q(test::scratch("animate", "drift_on.glb")));
+  REQUIRE(r.code == 0);
+  CHECK(r.out.find("\"depth_drift\"") != std::string::npos);
+  r = test::puppeteer(quick + q(test::scratch("animate", "drift_off.glb")) + " --depth-drift 0");
+  REQUIRE(r.code == 0);
+  CHECK(r.out.find("\"depth_drift\"") == std::string::npos);
 
   const std::string v = validator_command();
   if (v.empty()) {
