@@ -56,6 +56,7 @@ for t in $threads; do
   fi
   if [[ $have_torch == 1 ]]; then
     echo "# threads $t: torch peers" >&2
+    $py "$here/peers/torch_gemm.py" --threads "$t" >"$out/torch_gemm_$t.json" || true
     $py "$here/peers/torch_decoder.py" --threads "$t" --gemv --runs 2 >"$out/torch_dec_$t.json" || true
     $py "$here/peers/torch_decoder.py" --threads "$t" --gemv --runs 1 --decode 8 --dtype bf16 >"$out/torch_dec_bf16_$t.json" || true
     [[ $quick == 1 ]] || $py "$here/peers/torch_skin.py" --threads "$t" --runs 2 >"$out/torch_skin_$t.json" || true
@@ -99,7 +100,8 @@ def peer(path):
     except Exception:
         return None
     if cpu_clock:
-        for wall, cpu in (("ms_per_token", "cpu_ms_per_token"), ("prefill_ms", "prefill_cpu_ms"), ("fwd_ms", "fwd_cpu_ms")):
+        for wall, cpu in (("ms_per_token", "cpu_ms_per_token"), ("prefill_ms", "prefill_cpu_ms"), ("fwd_ms", "fwd_cpu_ms"),
+                          ("f32_ms", "f32_cpu_ms"), ("bf16_ms", "bf16_cpu_ms")):
             if cpu in p:
                 p[wall] = p[cpu]
     return p
@@ -129,10 +131,24 @@ for t in threads:
     for fmt in ("bf16_avx512", "int8_avx512"):
         ratio(f"gemm_257x1024x4096_{fmt}_vs_openblas_f32", t, sec(lo, f"lowp/{fmt}/prefill_257x1024x4096"),
               sec(lo, "lowp/openblas_sgemm/prefill_257x1024x4096"))
+    # bf16 prefill GEMM (x W^T, 257x1024x4096) on dpbf16ps: the default x view (PUP_LOWP_X), then
+    # x rounded to bf16 (one dpbf16ps per pair) and x split hi + lo (two).
+    for case, fmt in (("prefill_bf16", "bf16_avx512bf16"), ("prefill_bf16_round", "bf16_avx512bf16_round"),
+                      ("prefill_bf16_split", "bf16_avx512bf16_split")):
+        ours = sec(lo, f"lowp/{fmt}/prefill_257x1024x4096")
+        peer_s = sec(lo, "lowp/openblas_sgemm/prefill_257x1024x4096")
+        if ours and peer_s:
+            print(f"ratio {case} {t} ours/openblas_f32 = {peer_s / ours:.3f}")
+        ratio(f"{case}_vs_ours_f32", t, ours, sec(lo, "lowp/f32_ours/prefill_257x1024x4096"))
+        tg = peer(f"{out}/torch_gemm_{t}.json")
+        if tg:
+            ratio(f"{case}_vs_torch_bf16", t, ours, tg["bf16_ms"] / 1e3)
+            ratio(f"{case}_vs_torch_f32", t, ours, tg["f32_ms"] / 1e3)
     # GEMV (decode shapes): ours per precision vs OpenBLAS sgemv / sgemm and Eigen; bandwidth share.
     for shp in ("decode_1x1024x1024", "decode_1x4096x1024", "decode_1x1024x4096"):
         eig = sec(ge, f"gemm/eigen/{shp}_Wt")
-        for fmt in ("f32_ours", "bf16_avx512", "bf16_avx512bf16", "int8_avx512"):
+        for fmt in ("f32_ours", "bf16_avx512", "bf16_avx512bf16", "bf16_avx512bf16_round", "bf16_avx512bf16_split",
+                    "int8_avx512"):
             k = f"lowp/{fmt}/{shp}"
             if k not in lo:
                 continue
@@ -165,6 +181,8 @@ for t in threads:
             ratio("prefill_f32_vs_torch_fp32", t, d["prefill_ms"] / 1e3, tp["prefill_ms"] / 1e3)
         if prec == "bf16_ref" and tp:
             ratio("prefill_bf16_vs_torch_fp32", t, d["prefill_ms"] / 1e3, tp["prefill_ms"] / 1e3)
+        if prec == "bf16_ref" and tpb and "prefill_ms" in tpb:
+            ratio("prefill_bf16_vs_torch_bf16", t, d["prefill_ms"] / 1e3, tpb["prefill_ms"] / 1e3)
     ts = peer(f"{out}/torch_skin_{t}.json")
     skin = sk.get("BM_skinning_net/1")
     if skin and ts:

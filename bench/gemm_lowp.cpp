@@ -93,7 +93,8 @@ void bm_f32(benchmark::State& st, Shape3 s) {
   counters(st, s, double(s.n * s.k) * 4);
 }
 
-void bm_lowp(benchmark::State& st, Shape3 s, WeightFormat f, LowpIsa isa) {
+// xmode < 0: the process default (PUP_LOWP_X); else the LowpX value forced for this case.
+void bm_lowp(benchmark::State& st, Shape3 s, WeightFormat f, LowpIsa isa, int xmode = -1) {
   if (!kernels::lowp_isa_supported(isa)) {
     st.SkipWithError("ISA not supported by this CPU");
     return;
@@ -108,7 +109,8 @@ void bm_lowp(benchmark::State& st, Shape3 s, WeightFormat f, LowpIsa isa) {
   Floats y(size_t(s.m * s.n));
   size_t i = 0;
   for (auto _ : st) {
-    kernels::gemm_lowp_on(isa, s.m, x.data(), s.k, *w[i], 0.f, y.data(), s.n);
+    if (xmode < 0) kernels::gemm_lowp_on(isa, s.m, x.data(), s.k, *w[i], 0.f, y.data(), s.n);
+    else kernels::gemm_lowp_on(isa, kernels::LowpX(xmode), s.m, x.data(), s.k, *w[i], 0.f, y.data(), s.n);
     i = (i + 1) % nc;
     benchmark::ClobberMemory();
   }
@@ -322,13 +324,20 @@ int register_all() {
     const std::string tail = std::string("/") + s.name;
     benchmark::RegisterBenchmark(("lowp/f32_ours" + tail).c_str(), bm_f32, s)->Unit(benchmark::kMillisecond)->UseRealTime();
     for (auto [isa, nm] : isas) {
-      if (isa == LowpIsa::Avx2 && s.m > 1) continue;  // the m > 4 path widens into the f32 GEMM: same on every ISA
-      benchmark::RegisterBenchmark(("lowp/bf16_" + std::string(nm) + tail).c_str(), bm_lowp, s, WeightFormat::BF16, isa)
+      // The m > 4 path widens into the f32 GEMM, the same on every ISA without AVX512_BF16.
+      if (isa == LowpIsa::Avx2 && s.m > 1) continue;
+      benchmark::RegisterBenchmark(("lowp/bf16_" + std::string(nm) + tail).c_str(), bm_lowp, s, WeightFormat::BF16, isa, -1)
           ->Unit(benchmark::kMillisecond)
           ->UseRealTime();
+      if (isa == LowpIsa::Avx512Bf16)  // both views of x, whatever PUP_LOWP_X says
+        for (kernels::LowpX xm : {kernels::LowpX::Round, kernels::LowpX::Split})
+          benchmark::RegisterBenchmark(("lowp/bf16_" + std::string(nm) + "_" + kernels::lowp_x_name(xm) + tail).c_str(),
+                                       bm_lowp, s, WeightFormat::BF16, isa, int(xm))
+              ->Unit(benchmark::kMillisecond)
+              ->UseRealTime();
       if (isa != LowpIsa::Avx512Bf16)
-        benchmark::RegisterBenchmark(("lowp/int8_" + std::string(nm) + tail).c_str(), bm_lowp, s, WeightFormat::INT8,
-                                     isa)
+        benchmark::RegisterBenchmark(("lowp/int8_" + std::string(nm) + tail).c_str(), bm_lowp, s, WeightFormat::INT8, isa,
+                                     -1)
             ->Unit(benchmark::kMillisecond)
             ->UseRealTime();
     }

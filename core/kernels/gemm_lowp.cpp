@@ -75,9 +75,11 @@ bool cpu_has(LowpIsa isa) {
   return false;
 }
 
-// Decode is bound by the weight stream, where the shift-widening path is as fast as dpbf16ps and
-// exact in x, so Auto prefers it; the dpbf16ps path stays selectable (PUP_LOWP_ISA=avx512bf16).
+// AVX512_BF16 first: its m > 4 GEMM runs at up to twice the f32 rate (LowpX::Round; Split about
+// equal to it), and its one-stream-per-row decode path read 32 GB/s at 1x4096x1024 against 23 GB/s
+// for the shift-widening path (bench_gemm_lowp, 1 thread). PUP_LOWP_ISA=avx512 keeps exact x.
 LowpIsa best_isa() {
+  if (cpu_has(LowpIsa::Avx512Bf16)) return LowpIsa::Avx512Bf16;
   if (cpu_has(LowpIsa::Avx512)) return LowpIsa::Avx512;
   if (cpu_has(LowpIsa::Avx2)) return LowpIsa::Avx2;
   return LowpIsa::Scalar;
@@ -108,9 +110,9 @@ LowpIsa current_isa() {
   return isa;
 }
 
-const LowpKernels& kernels_for(LowpIsa isa) {
+const LowpKernels& kernels_for(LowpIsa isa, LowpX xmode) {
   switch (isa) {
-    case LowpIsa::Avx512Bf16: return detail::lowp_avx512_bf16();
+    case LowpIsa::Avx512Bf16: return detail::lowp_avx512_bf16(xmode == LowpX::Split);
     case LowpIsa::Avx512: return detail::lowp_avx512();
     case LowpIsa::Avx2: return detail::lowp_avx2();
     default: return detail::lowp_scalar();
@@ -140,10 +142,61 @@ struct TlsBuffer {
 
 thread_local TlsBuffer<uint16_t> tls_x;  // the calling thread's staged x rows (read by its team)
 thread_local TlsBuffer<float> tls_w;     // each thread's widened weight block
+thread_local TlsBuffer<uint16_t> tls_b;  // each thread's packed bf16 weight panel
 
 constexpr double kParallelFlops = 2.0e6;
 constexpr int64_t kGemvRows = 64;    // rows per work item: 64-256 KB of weights
 constexpr int64_t kWidenRows = 256;  // rows widened per f32 GEMM call (m > 4)
+// dpbf16ps GEMM work items: up to kBf16Mc x rows (a multiple of the 6-row micro tile) by kBf16Nc
+// weight rows. The x block (kBf16Mc x kBf16Kc bf16, 96 KB) stays in L2 while a 64-row weight strip
+// (32 KB) is reused from L1 across it; each item repacks its weight panel, ~1/kBf16Mc of its work.
+constexpr int64_t kBf16Mc = 192;
+constexpr int64_t kPrepRows = 64;
+
+LowpX parse_x(const std::string& s) {
+  if (s == "split") return LowpX::Split;
+  PUP_CHECK(s == "round", "gemm_lowp", "PUP_LOWP_X: got '", s, "', expected round|split");
+  return LowpX::Round;
+}
+
+std::atomic<int> g_x{-1};
+
+LowpX current_x() {
+  int v = g_x.load(std::memory_order_relaxed);
+  if (v >= 0) return LowpX(v);
+  const char* env = std::getenv("PUP_LOWP_X");
+  const LowpX x = env ? parse_x(env) : lowp_x_default();
+  g_x.store(int(x), std::memory_order_relaxed);
+  return x;
+}
+
+bool dpbf16_gemm(const LowpKernels& K, int64_t m, const LowpWeight& w) {
+  return m > 4 && w.format() == WeightFormat::BF16 && K.gemm_bf16 != nullptr;
+}
+
+void run_bf16_gemm(const LowpKernels& K, LowpX xmode, bool par, int64_t m, const float* x, int64_t ldx,
+                   const LowpWeight& w, float beta, float* y, int64_t ldy) {
+  const int64_t n = w.rows(), k = w.cols(), ld = w.ld();
+  const bool split = xmode == LowpX::Split;
+  const int64_t ldxs = (split ? 2 : 1) * ld;
+  uint16_t* xs = tls_x.get(size_t(m) * size_t(ldxs));
+  const int64_t pb = ceil_div(m, kPrepRows);
+#pragma omp parallel for schedule(static) if (par)
+  for (int64_t b = 0; b < pb; ++b) {
+    const int64_t i0 = b * kPrepRows;
+    K.prep_x_pairs(std::min(kPrepRows, m - i0), k, x + i0 * ldx, ldx, ld, split, xs + i0 * ldxs);
+  }
+  // Even row blocks (257 rows: 2 x 132, not 192 + 65); the sums do not depend on the split.
+  const int64_t mb = ceil_div(m, kBf16Mc), mc = round_up(ceil_div(m, mb), 6), nb = ceil_div(n, detail::kBf16Nc);
+#pragma omp parallel for schedule(dynamic) if (par)
+  for (int64_t t = 0; t < mb * nb; ++t) {
+    const int64_t i0 = (t % mb) * mc, j0 = (t / mb) * detail::kBf16Nc;
+    if (i0 >= m) continue;
+    uint16_t* bp = tls_b.get(size_t(detail::kBf16Nc * detail::kBf16Kc));
+    K.gemm_bf16(std::min(mc, m - i0), std::min(detail::kBf16Nc, n - j0), k, xs + i0 * ldxs, ldxs, split,
+                w.bf16() + j0 * ld, ld, beta, y + i0 * ldy + j0, ldy, bp);
+  }
+}
 
 void check_args(int64_t m, const float* x, int64_t ldx, const LowpWeight& w, float* y, int64_t ldy) {
   PUP_CHECK(m >= 0, "gemm_lowp", "rows of x: got ", m, ", expected >= 0");
@@ -153,7 +206,7 @@ void check_args(int64_t m, const float* x, int64_t ldx, const LowpWeight& w, flo
             ", expected >= ", w.cols(), " and >= ", w.rows());
 }
 
-void run(const LowpKernels& K, int64_t m, const float* x, int64_t ldx, const LowpWeight& w, float beta, float* y,
+void run(const LowpKernels& K, LowpX xmode, int64_t m, const float* x, int64_t ldx, const LowpWeight& w, float beta, float* y,
          int64_t ldy) {
   check_args(m, x, ldx, w, y, ldy);
   const int64_t n = w.rows(), k = w.cols(), ld = w.ld();
@@ -178,6 +231,7 @@ void run(const LowpKernels& K, int64_t m, const float* x, int64_t ldx, const Low
     }
     return;
   }
+  if (dpbf16_gemm(K, m, w)) return run_bf16_gemm(K, xmode, par, m, x, ldx, w, beta, y, ldy);
   // Wider x: widen a block of rows to f32 and let the packed f32 GEMM (single-threaded inside this
   // region) do the arithmetic. The block split is fixed, so the sums do not depend on the threads.
   const int64_t nb = ceil_div(n, kWidenRows);
@@ -199,7 +253,7 @@ namespace detail {
 
 const LowpKernels& lowp_scalar() {
   static const LowpKernels k{"scalar", &gemv_bf16_scalar, &gemv_int8_scalar, nullptr, &widen_bf16_scalar,
-                             &widen_int8_scalar};
+                             &widen_int8_scalar, nullptr, nullptr};
   return k;
 }
 
@@ -280,12 +334,49 @@ bool lowp_isa_supported(LowpIsa isa) { return cpu_has(isa); }
 LowpIsa lowp_isa() { return current_isa(); }
 
 void gemm_lowp(int64_t m, const float* x, int64_t ldx, const LowpWeight& w, float beta, float* y, int64_t ldy) {
-  run(kernels_for(current_isa()), m, x, ldx, w, beta, y, ldy);
+  run(kernels_for(current_isa(), current_x()), current_x(), m, x, ldx, w, beta, y, ldy);
 }
 
 void gemm_lowp_on(LowpIsa isa, int64_t m, const float* x, int64_t ldx, const LowpWeight& w, float beta, float* y,
                   int64_t ldy) {
-  run(kernels_for(resolve(isa)), m, x, ldx, w, beta, y, ldy);
+  run(kernels_for(resolve(isa), current_x()), current_x(), m, x, ldx, w, beta, y, ldy);
+}
+
+void gemm_lowp_on(LowpIsa isa, LowpX xmode, int64_t m, const float* x, int64_t ldx, const LowpWeight& w, float beta,
+                  float* y, int64_t ldy) {
+  run(kernels_for(resolve(isa), xmode), xmode, m, x, ldx, w, beta, y, ldy);
+}
+
+bool lowp_uses_dpbf16(LowpIsa isa, int64_t m, const LowpWeight& w) {
+  const LowpIsa r = resolve(isa);
+  return dpbf16_gemm(kernels_for(r, LowpX::Round), m, w) || (r == LowpIsa::Avx512Bf16 && w.format() == WeightFormat::BF16);
+}
+
+const char* lowp_x_name(LowpX x) { return x == LowpX::Round ? "round" : "split"; }
+
+// Split: Round breaks tests that hold Linear to the exact-x twin within 1e-4 (precision.cpp:102,
+// 0.022 off with Round); token agreement is 100 % either way on the fixtures (h1 report).
+LowpX lowp_x_default() { return LowpX::Split; }
+
+LowpX lowp_x() { return current_x(); }
+
+void gemm_lowp_naive(LowpX xmode, int64_t m, const float* x, int64_t ldx, const LowpWeight& w, float beta, float* y,
+                     int64_t ldy) {
+  check_args(m, x, ldx, w, y, ldy);
+  PUP_CHECK(w.format() == WeightFormat::BF16, "gemm_lowp_naive", "x mode ", lowp_x_name(xmode),
+            ": got int8 weights, expected bf16");
+  const int64_t k = w.cols();
+  for (int64_t i = 0; i < m; ++i)
+    for (int64_t j = 0; j < w.rows(); ++j) {
+      const uint16_t* r = w.bf16() + j * w.ld();
+      float s = 0.f;
+      for (int64_t p = 0; p < k; ++p) {
+        const float v = x[i * ldx + p], hi = bf16_to_f32(f32_to_bf16(v)), wv = bf16_to_f32(r[p]);
+        if (xmode == LowpX::Round) s += hi * wv;
+        else s += hi * wv + bf16_to_f32(f32_to_bf16(v - hi)) * wv;
+      }
+      put(y + i * ldy + j, s, beta);
+    }
 }
 
 void gemm_lowp_naive(int64_t m, const float* x, int64_t ldx, const LowpWeight& w, float beta, float* y,

@@ -129,7 +129,8 @@ void widen_int8_256(const int8_t* w, int64_t k, float s, float* out) {
 namespace pup::kernels::detail {
 
 const LowpKernels& lowp_avx2() {
-  static const LowpKernels t{"avx2", &gemv_bf16_256, &gemv_int8_256, nullptr, &widen_bf16_256, &widen_int8_256};
+  static const LowpKernels t{"avx2", &gemv_bf16_256, &gemv_int8_256, nullptr, &widen_bf16_256, &widen_int8_256,
+                             nullptr, nullptr};
   return t;
 }
 

@@ -214,53 +214,56 @@ void prep_x_bf16(int m, int64_t k, const float* x, int64_t ldx, int64_t ld, uint
 
 inline __m512bh load_bh(const uint16_t* p) { return (__m512bh)_mm512_loadu_si512(p); }
 
-template <int M, int R>
-void dots_bh(int64_t k, const uint16_t* xs, int64_t ld, const uint16_t* w, float out[M][R]) {
-  __m512 acc[M][R];
-  for (int i = 0; i < M; ++i)
-    for (int r = 0; r < R; ++r) acc[i][r] = _mm512_setzero_ps();
-  for (int64_t p = 0; p < k; p += 32) {  // both operands are zero-padded to ld >= round_up(k, 64)
-    __m512bh wv[R];
-    for (int r = 0; r < R; ++r) {
-      prefetch(w + r * ld + p);
-      wv[r] = load_bh(w + r * ld + p);
-    }
+// Round: x rounded to bf16 once, one dpbf16ps per weight vector (the lo half of the staging is unused).
+void prep_x_bf16_round(int m, int64_t k, const float* x, int64_t ldx, int64_t ld, uint16_t* out) {
+  for (int i = 0; i < m; ++i) {
+    uint16_t* hi = out + int64_t(i) * 2 * ld;
+    for (int64_t p = 0; p < k; ++p) hi[p] = to_bf16(x[i * ldx + p]);
+    std::fill(hi + k, hi + ld, uint16_t(0));
+  }
+}
+
+// One weight row at a time, one sequential stream, no software prefetch: measured against 4
+// interleaved rows with a 1 KB prefetch (the widening paths' scheme) at 1 thread, median CPU time
+// of 5 runs on the loaded machine: 1x4096x1024 0.27-0.31 vs 0.46-0.52 ms, 1x1024x4096 0.31 vs
+// 0.38 ms. The hardware prefetcher follows one stream per row better than four 2-8 KB apart.
+template <int M, bool Split>
+void dots_bh1(int64_t k, const uint16_t* xs, int64_t ld, const uint16_t* w, float out[M]) {
+  __m512 a0[M], a1[M];
+  for (int i = 0; i < M; ++i) a0[i] = a1[i] = _mm512_setzero_ps();
+  for (int64_t p = 0; p < k; p += 64) {  // both operands are zero-padded to ld >= round_up(k, 64)
+    const __m512bh w0 = load_bh(w + p), w1 = load_bh(w + p + 32);
     for (int i = 0; i < M; ++i) {
-      const __m512bh xh = load_bh(xs + i * 2 * ld + p), xl = load_bh(xs + i * 2 * ld + ld + p);
-      for (int r = 0; r < R; ++r) {
-        acc[i][r] = _mm512_dpbf16_ps(acc[i][r], xh, wv[r]);
-        acc[i][r] = _mm512_dpbf16_ps(acc[i][r], xl, wv[r]);
+      const uint16_t* xi = xs + i * 2 * ld + p;
+      a0[i] = _mm512_dpbf16_ps(a0[i], load_bh(xi), w0);
+      a1[i] = _mm512_dpbf16_ps(a1[i], load_bh(xi + 32), w1);
+      if constexpr (Split) {
+        a0[i] = _mm512_dpbf16_ps(a0[i], load_bh(xi + ld), w0);
+        a1[i] = _mm512_dpbf16_ps(a1[i], load_bh(xi + ld + 32), w1);
       }
     }
   }
-  for (int i = 0; i < M; ++i)
-    for (int r = 0; r < R; ++r) out[i][r] = _mm512_reduce_add_ps(acc[i][r]);
+  for (int i = 0; i < M; ++i) out[i] = _mm512_reduce_add_ps(_mm512_add_ps(a0[i], a1[i]));
 }
 
-template <int M>
+template <int M, bool Split>
 void gemv_bh_m(int64_t n, int64_t k, const uint16_t* xs, const uint16_t* w, int64_t ld, float beta, float* y,
                int64_t ldy) {
-  int64_t j = 0;
-  for (; j + kRows <= n; j += kRows) {
-    float out[M][kRows];
-    dots_bh<M, kRows>(k, xs, ld, w + j * ld, out);
-    for (int i = 0; i < M; ++i)
-      for (int r = 0; r < kRows; ++r) put(y + i * ldy + j + r, out[i][r], beta);
-  }
-  for (; j < n; ++j) {
-    float out[M][1];
-    dots_bh<M, 1>(k, xs, ld, w + j * ld, out);
-    for (int i = 0; i < M; ++i) put(y + i * ldy + j, out[i][0], beta);
+  for (int64_t j = 0; j < n; ++j) {
+    float out[M];
+    dots_bh1<M, Split>(k, xs, ld, w + j * ld, out);
+    for (int i = 0; i < M; ++i) put(y + i * ldy + j, out[i], beta);
   }
 }
 
+template <bool Split>
 void gemv_bf16_dp(int m, int64_t n, int64_t k, const float*, int64_t, const uint16_t* xs, const uint16_t* w,
                   int64_t ld, float beta, float* y, int64_t ldy) {
   switch (m) {
-    case 1: return gemv_bh_m<1>(n, k, xs, w, ld, beta, y, ldy);
-    case 2: return gemv_bh_m<2>(n, k, xs, w, ld, beta, y, ldy);
-    case 3: return gemv_bh_m<3>(n, k, xs, w, ld, beta, y, ldy);
-    default: return gemv_bh_m<4>(n, k, xs, w, ld, beta, y, ldy);
+    case 1: return gemv_bh_m<1, Split>(n, k, xs, w, ld, beta, y, ldy);
+    case 2: return gemv_bh_m<2, Split>(n, k, xs, w, ld, beta, y, ldy);
+    case 3: return gemv_bh_m<3, Split>(n, k, xs, w, ld, beta, y, ldy);
+    default: return gemv_bh_m<4, Split>(n, k, xs, w, ld, beta, y, ldy);
   }
 }
 
@@ -273,14 +276,16 @@ namespace pup::kernels::detail {
 
 const LowpKernels& lowp_avx512() {
   static const LowpKernels t{"avx512", &gemv_bf16_512, &gemv_int8_512, &prep_x_evenodd, &widen_bf16_512,
-                             &widen_int8_512};
+                             &widen_int8_512, nullptr, nullptr};
   return t;
 }
 
-const LowpKernels& lowp_avx512_bf16() {
-  static const LowpKernels t{"avx512bf16", &gemv_bf16_dp, &gemv_int8_512, &prep_x_bf16, &widen_bf16_512,
-                             &widen_int8_512};
-  return t;
+const LowpKernels& lowp_avx512_bf16(bool split) {
+  static const LowpKernels s{"avx512bf16", &gemv_bf16_dp<true>, &gemv_int8_512, &prep_x_bf16, &widen_bf16_512,
+                             &widen_int8_512, &gemm_bf16_dp, &prep_x_pairs_dp};
+  static const LowpKernels r{"avx512bf16", &gemv_bf16_dp<false>, &gemv_int8_512, &prep_x_bf16_round,
+                             &widen_bf16_512, &widen_int8_512, &gemm_bf16_dp, &prep_x_pairs_dp};
+  return split ? s : r;
 }
 
 }  // namespace pup::kernels::detail

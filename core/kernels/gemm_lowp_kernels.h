@@ -21,12 +21,30 @@ struct LowpKernels {
   // One row widened to f32: out[p] = w[p] (bf16) or w[p] * s (int8), p < k.
   void (*widen_bf16)(const uint16_t* w, int64_t k, float* out);
   void (*widen_int8)(const int8_t* w, int64_t k, float s, float* out);
+  // Optional (null: the driver widens to f32): the bf16 GEMM for m > 4 on x already converted by
+  // prep_x_pairs. Computes y[i, j] for i < m, j < n <= kBf16Nc over all k; `bpack` has room for
+  // kBf16Nc * kBf16Kc uint16 (64-byte aligned). Single-threaded; the driver splits m and n.
+  void (*gemm_bf16)(int64_t m, int64_t n, int64_t k, const uint16_t* xs, int64_t ldxs, bool split,
+                    const uint16_t* w, int64_t ld, float beta, float* y, int64_t ldy, uint16_t* bpack);
+  // x rows i < m as bf16 for gemm_bf16: row i at out + i * ldxs, ldxs = (split ? 2 : 1) * ld; the
+  // first ld values are x rounded to nearest even (zero past k), with split the next ld are the
+  // rounded residual x - hi.
+  void (*prep_x_pairs)(int64_t m, int64_t k, const float* x, int64_t ldx, int64_t ld, bool split, uint16_t* out);
 };
+
+// Blocking of gemm_bf16: a packed panel of kBf16Nc weight rows by kBf16Kc k values (128 KB).
+constexpr int64_t kBf16Nc = 256;
+constexpr int64_t kBf16Kc = 256;
 
 const LowpKernels& lowp_scalar();
 const LowpKernels& lowp_avx2();        // CPU must have AVX2 and FMA
 const LowpKernels& lowp_avx512();      // CPU must have AVX-512F and BW
-const LowpKernels& lowp_avx512_bf16(); // CPU must also have AVX512_BF16
+// CPU must also have AVX512_BF16; split: the decode path sees x as hi + lo (LowpX::Split).
+const LowpKernels& lowp_avx512_bf16(bool split);
+// The dpbf16ps GEMM leaves (gemm_lowp_bf16_gemm.cpp), CPU must have AVX512_BF16.
+void gemm_bf16_dp(int64_t m, int64_t n, int64_t k, const uint16_t* xs, int64_t ldxs, bool split, const uint16_t* w,
+                  int64_t ld, float beta, float* y, int64_t ldy, uint16_t* bpack);
+void prep_x_pairs_dp(int64_t m, int64_t k, const float* x, int64_t ldx, int64_t ld, bool split, uint16_t* out);
 
 inline float bf16_bits_to_f32(uint16_t h) {
   const uint32_t u = uint32_t(h) << 16;

@@ -47,9 +47,11 @@ void check_against_naive(LowpIsa isa, WeightFormat fmt, int64_t m, int64_t n, in
   if (beta == 0.f) y0.assign(y0.size(), std::numeric_limits<float>::quiet_NaN());  // must not leak
   std::vector<float> got = y0, want = y0;
   gemm_lowp_on(isa, m, x.data(), ldx, pw, beta, got.data(), ldy);
-  gemm_lowp_naive(m, x.data(), ldx, pw, beta, want.data(), ldy);
-  // dpbf16ps sees x as hi + lo bf16 parts: ~2^-17 relative per element.
-  const double rel = isa == LowpIsa::Avx512Bf16 && fmt == WeightFormat::BF16 ? 3e-5 : 2e-6;
+  // The dpbf16ps paths see x as PUP_LOWP_X says: compare them with the twin that models it (the
+  // products are then the same and only the summation order differs).
+  if (lowp_uses_dpbf16(isa, m, pw)) gemm_lowp_naive(lowp_x(), m, x.data(), ldx, pw, beta, want.data(), ldy);
+  else gemm_lowp_naive(m, x.data(), ldx, pw, beta, want.data(), ldy);
+  const double rel = 2e-6;
   std::vector<float> row(static_cast<size_t>(k));
   double worst = 0;
   for (int64_t j = 0; j < n; ++j) {
