@@ -5,6 +5,7 @@
 #include <map>
 #include <numeric>
 
+#include "core/allocator.h"
 #include "core/error.h"
 #include "io/safetensors.h"
 #include "io/weights.h"
@@ -65,9 +66,33 @@ void fit_heads(int64_t& heads, int64_t width, bool given, const char* what, cons
   heads = h;
 }
 
+// Packing after the checkpoint map is gone, so a heap weight (converted at bind) is freed as soon
+// as its Linear has spilled it; the freed blocks then go back to the system, not to the cache.
+void apply_precision(const nn::ParamRegistry& reg, TensorMap& checkpoint, nn::Precision precision,
+                     const nn::PrecisionOptions& opts) {
+  checkpoint.clear();
+  nn::set_precision(reg, precision, opts);
+  if (opts.release_f32 && precision != nn::Precision::F32) allocator_trim();
+}
+
+nn::PrecisionOptions default_options(nn::Precision precision) {
+  nn::PrecisionOptions o;
+  o.release_f32 = precision != nn::Precision::F32;
+  return o;
+}
+
 }  // namespace
 
 SkeletonModel load_skeleton_model(const std::string& path, const std::string& where, nn::Precision precision) {
+  return load_skeleton_model(path, where, precision, default_options(precision));
+}
+
+SkinModel load_skin_model(const std::string& path, const std::string& where, nn::Precision precision) {
+  return load_skin_model(path, where, precision, default_options(precision));
+}
+
+SkeletonModel load_skeleton_model(const std::string& path, const std::string& where, nn::Precision precision,
+                                  const nn::PrecisionOptions& opts) {
   Checkpoint c = read_checkpoint(path, where);
   PUP_CHECK(c.variant.rfind("skeleton", 0) == 0 || c.variant == "magicarticulate", where, "weights '", path,
             "': a ", c.variant, " checkpoint, expected a skeleton checkpoint (skeleton-joint, skeleton-bone or "
@@ -87,11 +112,12 @@ SkeletonModel load_skeleton_model(const std::string& path, const std::string& wh
   nn::SkeletonGPTConfig cfg = nn::SkeletonGPTConfig::from_weights(c.tensors, base);
   r.model = std::make_unique<nn::SkeletonGPT>(cfg);
   r.model->registry.bind(c.tensors);
-  nn::set_precision(r.model->registry, precision);
+  apply_precision(r.model->registry, c.tensors, precision, opts);
   return r;
 }
 
-SkinModel load_skin_model(const std::string& path, const std::string& where, nn::Precision precision) {
+SkinModel load_skin_model(const std::string& path, const std::string& where, nn::Precision precision,
+                          const nn::PrecisionOptions& opts) {
   Checkpoint c = read_checkpoint(path, where);
   PUP_CHECK(c.variant.rfind("skin", 0) == 0, where, "weights '", path, "': a ", c.variant,
             " checkpoint, expected a skinning checkpoint (skin-depth1 or skin-depth2)");
@@ -109,7 +135,7 @@ SkinModel load_skin_model(const std::string& path, const std::string& where, nn:
             "PartField's head count", path, r.warnings);
   r.model = std::make_unique<nn::SkinningModel>(cfg);
   r.model->load(c.tensors);
-  nn::set_precision(r.model->registry, precision);
+  apply_precision(r.model->registry, c.tensors, precision, opts);
   return r;
 }
 

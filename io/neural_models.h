@@ -32,9 +32,16 @@ struct SkinModel {
 // Both throw pup::Error naming `path` for a missing file, a checkpoint of the other stage, or
 // one that does not bind (every mismatched name listed). `precision` gives every Linear a packed
 // bf16/int8 inference copy after binding (nn::set_precision); f32 keeps the weights as bound.
+// bf16/int8 load for inference: the f32 weights of the packed layers are released
+// (PrecisionOptions::release_f32), so the resident weights are about half (bf16) or a quarter
+// (int8) of f32's. Pass options with release_f32 = false to keep them resident.
 SkeletonModel load_skeleton_model(const std::string& path, const std::string& where,
                                   nn::Precision precision = nn::Precision::F32);
 SkinModel load_skin_model(const std::string& path, const std::string& where,
                           nn::Precision precision = nn::Precision::F32);
+SkeletonModel load_skeleton_model(const std::string& path, const std::string& where, nn::Precision precision,
+                                  const nn::PrecisionOptions& opts);
+SkinModel load_skin_model(const std::string& path, const std::string& where, nn::Precision precision,
+                          const nn::PrecisionOptions& opts);
 
 }  // namespace pup::io

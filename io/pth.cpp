@@ -5,6 +5,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <bit>
 #include <cerrno>
 #include <cstring>
@@ -13,6 +14,7 @@
 #include <unordered_set>
 
 #include "core/error.h"
+#include "io/crc32.h"
 #include "io/zip_reader.h"
 
 namespace pup::io {
@@ -99,6 +101,12 @@ class Reader {
          const PthOptions& opts)
       : d_(data), n_(size), owner_(std::move(owner)), L_(label), opts_(opts) {}
 
+  // The open file behind the image: CRCs are then computed from read() calls instead of through
+  // the mapping, so checking a storage warms the shared page cache without making its pages
+  // resident in this process (a bf16/int8 model drops the f32 pages after packing; a pass through
+  // the mapping would raise the peak to the whole file first).
+  void set_crc_fd(int fd) { crc_fd_ = fd; }
+
   PthCheckpoint run() {
     PUP_CHECK(n_ >= 8, L_, "pth: file too small for a checkpoint: got ", n_, " bytes");
     PthCheckpoint out;
@@ -156,7 +164,12 @@ class Reader {
         rs.type = pid.type;
         rs.numel = e->uncompressed_size / et.file_size;
         if (const uint8_t* p = zip.stored_data(*e)) {
-          if (opts_.verify_crc) zip.verify_stored_crc(*e);
+          if (opts_.verify_crc) {
+            if (crc_fd_ >= 0)
+              verify_crc_by_read(*e);
+            else
+              zip.verify_stored_crc(*e);
+          }
           rs.storage = storage_over(p, size_t(e->uncompressed_size), owner_, et.file_size);
         } else {
           std::vector<uint8_t> v = zip.extract(*e, opts_.verify_crc);
@@ -168,6 +181,21 @@ class Reader {
       return check_ref(it->second, pid);
     };
     walk(pk, out, resolve);
+  }
+
+  void verify_crc_by_read(const ZipEntry& e) const {
+    std::vector<uint8_t> buf(size_t(1) << 20);
+    uint32_t crc = 0;
+    for (uint64_t done = 0; done < e.uncompressed_size;) {
+      size_t want = size_t(std::min<uint64_t>(buf.size(), e.uncompressed_size - done));
+      ssize_t got = ::pread(crc_fd_, buf.data(), want, off_t(e.data_offset + done));
+      if (got < 0 && errno == EINTR) continue;
+      PUP_CHECK(got > 0, L_, "pth: reading '", e.name, "' for its CRC at byte ", e.data_offset + done, ": ",
+                got < 0 ? std::strerror(errno) : "the file is shorter than when it was opened");
+      crc = crc32(buf.data(), size_t(got), crc);
+      done += uint64_t(got);
+    }
+    PUP_CHECK(crc == e.crc32, L_, "zip: CRC mismatch in '", e.name, "': got ", crc, ", expected ", e.crc32);
   }
 
   // ---- legacy format ---------------------------------------------------------------------------
@@ -449,29 +477,32 @@ class Reader {
   const std::string& L_;
   const PthOptions& opts_;
   std::map<std::string, RawStorage> storages_;
+  int crc_fd_ = -1;
 };
 
-// The file mapped copy-on-write: tensors may be written in place (fine-tuning) without touching
-// the file, and pages are read only when a tensor is used.
-std::shared_ptr<void> map_file(const std::string& path, size_t& size) {
-  int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
-  PUP_CHECK(fd >= 0, path, "pth: cannot open: ", std::strerror(errno));
+// The file mapped copy-on-write: tensors may be written in place (fine-tuning updates weights
+// through the optimizer) without touching the file, and pages are read only when a tensor is
+// used; pages nobody writes stay the page cache's, shared by every process mapping the file.
+struct MappedFile {
+  std::shared_ptr<void> map;
+  size_t size = 0;
+  int fd = -1;
+  ~MappedFile() {
+    if (fd >= 0) ::close(fd);
+  }
+};
+
+void map_file(const std::string& path, MappedFile& f) {
+  f.fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  PUP_CHECK(f.fd >= 0, path, "pth: cannot open: ", std::strerror(errno));
   struct stat st {};
-  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
-    ::close(fd);
-    fail(path, "pth: not a regular file");
-  }
-  size = size_t(st.st_size);
-  if (size == 0) {
-    ::close(fd);
-    fail(path, "pth: file is empty");
-  }
-  void* p = ::mmap(nullptr, size, PROT_READ | PROT_WRITE, MAP_PRIVATE, fd, 0);
-  int err = errno;
-  ::close(fd);
-  PUP_CHECK(p != MAP_FAILED, path, "pth: cannot map ", size, " bytes: ", std::strerror(err));
-  size_t n = size;
-  return std::shared_ptr<void>(p, [n](void* q) { ::munmap(q, n); });
+  PUP_CHECK(::fstat(f.fd, &st) == 0 && S_ISREG(st.st_mode), path, "pth: not a regular file");
+  f.size = size_t(st.st_size);
+  PUP_CHECK(f.size != 0, path, "pth: file is empty");
+  void* p = ::mmap(nullptr, f.size, PROT_READ | PROT_WRITE, MAP_PRIVATE, f.fd, 0);
+  PUP_CHECK(p != MAP_FAILED, path, "pth: cannot map ", f.size, " bytes: ", std::strerror(errno));
+  size_t n = f.size;
+  f.map = std::shared_ptr<void>(p, [n](void* q) { ::munmap(q, n); });
 }
 
 }  // namespace
@@ -482,9 +513,11 @@ PthCheckpoint parse_pth(const void* data, size_t size, std::shared_ptr<void> own
 }
 
 PthCheckpoint load_pth(const std::string& path, const PthOptions& opts) {
-  size_t size = 0;
-  std::shared_ptr<void> map = map_file(path, size);
-  return parse_pth(map.get(), size, map, path, opts);
+  MappedFile f;
+  map_file(path, f);
+  Reader r(static_cast<const uint8_t*>(f.map.get()), f.size, f.map, path, opts);
+  r.set_crc_fd(f.fd);
+  return r.run();
 }
 
 TensorMap read_pth(const std::string& path, const std::string& key) {

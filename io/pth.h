@@ -9,6 +9,14 @@
 // dtype (half and bfloat16 stay F16/BF16, except int16/int8, which core lacks, widened to I32),
 // their strides and storage offset, and tensors that shared a storage in torch (tied weights)
 // share one Storage here. Where alignment allows they are zero-copy views of the file mapping.
+//
+// Mapping rules (load_pth): the file is mapped MAP_PRIVATE (copy-on-write, so in-place training
+// updates never reach the file). A storage that is a stored (method 0) zip entry, or a legacy
+// record, whose first byte is aligned to its element size becomes a view of the mapping; torch
+// aligns zip entries to 64 bytes, so this is every storage of a torch.save file. Deflated
+// entries are inflated (CRC checked) and misaligned ones copied, once per storage. Dtype changes
+// (f16/bf16 -> f32 at bind, int8/int16 widening here) copy. Untouched pages of the views are the
+// page cache's and shared by every process that maps the file.
 #include <cstddef>
 #include <memory>
 #include <string>
@@ -22,7 +30,9 @@ namespace pup::io {
 struct PthOptions {
   // Entry of the top-level dict holding the state dict; "" when the top level is the state dict.
   std::string key = "model";
-  // Check the zip CRC of data.pkl and of every storage (reads every byte once; torch skips this).
+  // Check the zip CRC of data.pkl and of every storage used (reads every byte once; torch skips
+  // this). load_pth computes it with read() calls on the file, not through the mapping, so the
+  // check does not make the storages resident in this process. io::load_weights turns it on.
   bool verify_crc = false;
   PickleLimits pickle_limits;
 };

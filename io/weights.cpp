@@ -50,7 +50,13 @@ int64_t elements(const nn::ParamRegistry& reg) {
 }  // namespace
 
 TensorMap load_weights(const std::string& path) {
-  if (looks_like_pth(path)) return read_pth(path);
+  if (looks_like_pth(path)) {
+    // Every storage's CRC once, by read() so the pages land in the shared page cache and not in
+    // this process (see io/pth.h); the tensors themselves are views of the file mapping.
+    PthOptions o;
+    o.verify_crc = true;
+    return load_pth(path, o).tensors;
+  }
   return read_safetensors(path).tensors;
 }
 

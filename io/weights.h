@@ -10,7 +10,8 @@
 
 namespace pup::io {
 
-// By content: a zip or legacy torch pickle is read as .pth (key "model"), else safetensors.
+// By content: a zip or legacy torch pickle is read as .pth (key "model", every storage's CRC
+// checked once), else safetensors. Both are zero-copy views of a file mapping where aligned.
 TensorMap load_weights(const std::string& path);
 
 // The checkpoint kinds we run. "auto" detects the kind from the names and shapes.

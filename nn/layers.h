@@ -18,6 +18,9 @@ namespace pup::nn {
 // it whenever no gradient is needed, while anything differentiable still runs on the f32 weight,
 // which stays the parity reference. The copy is tied to the weight's storage: after a re-bind it is
 // ignored (f32 again) until set_precision is called anew; after in-place weight updates call it anew.
+// With release_f32 (PrecisionOptions) the f32 weight's pages leave the process once packed: the
+// tensor keeps its values, but they live in a file (the checkpoint mapping or a spill file) and are
+// read back from the page cache only if something reads `weight` directly.
 struct Linear {
   Tensor weight, bias;
   int64_t in = 0, out = 0;
@@ -27,6 +30,9 @@ struct Linear {
 
   // Packs the current f32 weight (F32 drops the copy). Throws for int8 with non-finite weights.
   void set_precision(Precision p);
+  void set_precision(Precision p, const PrecisionOptions& opts);
+  // Whether the last set_precision released the f32 weight's pages (see PrecisionOptions).
+  bool f32_released() const { return released_ && packed(); }
   Precision precision() const;                 // what operator() uses without grad
   const kernels::LowpWeight* packed() const;   // the copy in use, or null
   // y[i, :] = x[i, :] W^T + b for i < m, rows contiguous (x [m, in], y [m, out]): the decode paths'
@@ -37,6 +43,7 @@ struct Linear {
   std::shared_ptr<const kernels::LowpWeight> packed_;
   const void* packed_src_ = nullptr;  // weight storage the copy was made from
   Precision prec_ = Precision::F32;
+  bool released_ = false;
 };
 
 struct LayerNorm {

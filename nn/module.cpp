@@ -32,6 +32,9 @@ std::string ParamScope::full(const std::string& name) const {
 }
 ParamScope ParamScope::scope(const std::string& sub) const { return ParamScope(*reg_, full(sub)); }
 void ParamScope::precision_hook(std::function<bool(Precision)> hook) const { reg_->add_precision_hook(std::move(hook)); }
+void ParamScope::precision_hook(std::function<bool(Precision, const PrecisionOptions&)> hook) const {
+  reg_->add_precision_hook(std::move(hook));
+}
 Tensor& ParamScope::param(const std::string& name, Tensor* slot, const Shape& shape, DType t) const {
   return reg_->add(full(name), slot, shape, t, SlotKind::Parameter);
 }

@@ -58,6 +58,7 @@ class ParamScope {
   const std::string& prefix() const { return prefix_; }
   // See ParamRegistry::add_precision_hook.
   void precision_hook(std::function<bool(Precision)> hook) const;
+  void precision_hook(std::function<bool(Precision, const PrecisionOptions&)> hook) const;
 
  private:
   std::string full(const std::string& name) const;
@@ -106,6 +107,13 @@ class ParamRegistry {
   // whether the layer converted. Kept on the registry so no list of layers outlives its model.
   void add_precision_hook(std::function<bool(Precision)> hook) { precision_hooks_.push_back(std::move(hook)); }
   const std::vector<std::function<bool(Precision)>>& precision_hooks() const { return precision_hooks_; }
+  // Hooks that also take the options (nn::Linear's, for release_f32); run after the plain ones.
+  void add_precision_hook(std::function<bool(Precision, const PrecisionOptions&)> hook) {
+    precision_option_hooks_.push_back(std::move(hook));
+  }
+  const std::vector<std::function<bool(Precision, const PrecisionOptions&)>>& precision_option_hooks() const {
+    return precision_option_hooks_;
+  }
 
   size_t size() const { return slots_.size(); }
   const std::string& owner() const { return owner_; }
@@ -118,6 +126,7 @@ class ParamRegistry {
   std::string owner_;
   std::vector<Slot> slots_;
   std::vector<std::function<bool(Precision)>> precision_hooks_;
+  std::vector<std::function<bool(Precision, const PrecisionOptions&)>> precision_option_hooks_;
 };
 
 }  // namespace pup::nn

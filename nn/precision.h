@@ -36,4 +36,15 @@ inline int64_t precision_bytes(Precision p) { return p == Precision::F32 ? 4 : p
 // and attention weights outside Linear stay f32. Returns the number of Linear layers converted.
 int64_t set_precision(const ParamRegistry& reg, Precision p);
 
+struct PrecisionOptions {
+  // Inference only: once a Linear has its packed copy, its f32 weight stops occupying memory. The
+  // weight stays a valid f32 tensor (everything that reads it directly still works), but it is
+  // backed by a file whose pages are dropped from the process: the checkpoint's own mapping when
+  // the weight is a clean view of it, else an unlinked spill file (PUP_SPILL_DIR, TMPDIR or /tmp)
+  // the weight is copied to. A read faults the pages back in from the page cache. Weights that
+  // require grad are left alone (an optimizer holds them).
+  bool release_f32 = false;
+};
+int64_t set_precision(const ParamRegistry& reg, Precision p, const PrecisionOptions& opts);
+
 }  // namespace pup::nn
