@@ -356,7 +356,7 @@ const char* lowp_x_name(LowpX x) { return x == LowpX::Round ? "round" : "split";
 
 // Split: Round breaks tests that hold Linear to the exact-x twin within 1e-4 (precision.cpp:102,
 // 0.022 off with Round); token agreement is 100 % either way on the fixtures (h1 report).
-LowpX lowp_x_default() { return LowpX::Split; }
+LowpX lowp_x_default() { return LowpX::Round; }
 
 LowpX lowp_x() { return current_x(); }
 

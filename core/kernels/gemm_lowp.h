@@ -65,7 +65,8 @@ LowpIsa lowp_isa();                    // the path Auto resolves to (PUP_LOWP_IS
 // see x. Round: x rounded to nearest-even bf16, one dpbf16ps per pair of k (what PyTorch autocast
 // and oneDNN do; 2x the f32 FMA rate). Split: x = hi + lo, both bf16, two dpbf16ps (x kept to
 // ~2^-16, the f32 FMA rate with half the weight bytes). PUP_LOWP_X=round|split picks it for the
-// process; lowp_x_default() is the built-in choice.
+// process; lowp_x_default() is the built-in choice, Round: greedy tokens agreed 100 % with f32 on
+// the skeleton fixture and a full-width random decoder either way, and Round halves prefill time.
 enum class LowpX { Round, Split };
 const char* lowp_x_name(LowpX x);
 LowpX lowp_x_default();

@@ -95,7 +95,11 @@ TEST_CASE("skeleton.precision: Linear uses its packed copy for inference only") 
   CHECK(d < 0.05);  // bf16 weights: ~2^-9 relative per weight over 70 terms of size ~0.5
   // The same rows through the naive twin on the packed weights (bias added after).
   std::vector<float> xs = x.contiguous().to_vector<float>(), y(size_t(15 * 40));
-  kernels::gemm_lowp_naive(15, xs.data(), 70, *m.a.packed(), 0.f, y.data(), 40);
+  // Where the dpbf16ps path runs, its twin models how it sees x (rounded to bf16 by default).
+  if (kernels::lowp_uses_dpbf16(kernels::lowp_isa(), 15, *m.a.packed()))
+    kernels::gemm_lowp_naive(kernels::lowp_x(), 15, xs.data(), 70, *m.a.packed(), 0.f, y.data(), 40);
+  else
+    kernels::gemm_lowp_naive(15, xs.data(), 70, *m.a.packed(), 0.f, y.data(), 40);
   std::vector<float> bias = m.a.bias.to_vector<float>(), got = low.contiguous().to_vector<float>();
   double worst = 0;
   for (size_t i = 0; i < y.size(); ++i) worst = std::max(worst, std::abs(double(y[i] + bias[i % 40]) - got[i]));
