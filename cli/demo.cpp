@@ -42,6 +42,9 @@ const char* kUsage =
     "options:\n"
     "  -o, --output DIR       folder to write (created; files in it are replaced)\n"
     "  --input FILE           another rigged GLB with a clip instead of the crow\n"
+    "  --weights DIR          rig with the neural models of DIR instead of the geometric rigger\n"
+    "  --joint-limit fallback|error  with --weights: a skeleton over the skinning model's joint\n"
+    "                         slots gets bone heat with a warning (default), or stops the demo\n"
     "  --frames N             video frames (default 10)\n"
     "  --size S               video and working size in pixels (default 128)\n"
     "  --iters N              optimiser iterations (default 200)\n"
@@ -97,13 +100,15 @@ int run(int (*cmd)(int, char**), std::vector<std::string> args) {
 }  // namespace
 
 int run_demo(int argc, char** argv) {
-  std::string dir = "puppeteer_demo", input;
+  std::string dir = "puppeteer_demo", input, weights, joint_limit;
   int64_t frames = 10, size = 128, iters = 200, steps = 200;
   bool engine = false, quiet = false;
   int rc = parse_or_usage(kUsage, [&] {
     OptionParser p("demo", argc, argv);
     while (p.next()) {
       if (p.is("--input")) input = p.value();
+      else if (p.is("--weights")) weights = p.value();
+      else if (p.is("--joint-limit")) joint_limit = p.choice({"fallback", "error"});
       else if (p.is("--frames")) frames = p.int_value(2, 1000);
       else if (p.is("--size")) size = p.int_value(32, 2048);
       else if (p.is("--iters")) iters = p.int_value(0, 100000);
@@ -113,6 +118,7 @@ int run_demo(int argc, char** argv) {
     }
     if (p.help) return false;
     p.expect_positional(0, 0, "no positional arguments");
+    if (!joint_limit.empty() && weights.empty()) p.fail("--joint-limit needs --weights DIR");
     if (!p.output.empty()) dir = p.output;
     quiet = p.quiet;
     return true;
@@ -128,11 +134,14 @@ int run_demo(int argc, char** argv) {
     return a;
   };
 
-  // 1. Rig: the geometric rigger, as `puppeteer rig` on a fresh machine.
-  std::printf("[1/3] rigging %s\n", input.c_str());
+  // 1. Rig: the geometric rigger, as `puppeteer rig` on a fresh machine, or the neural models.
+  std::printf("[1/3] rigging %s%s\n", input.c_str(), weights.empty() ? "" : " with the neural models");
   std::fflush(stdout);
-  rc = run(run_rig, with_quiet({input, "-o", (d / "rigged.glb").string(), "--rig-txt", (d / "rig.txt").string(),
-                               "--preview", (d / "previews").string()}));
+  std::vector<std::string> rig_args{input, "-o", (d / "rigged.glb").string(), "--rig-txt", (d / "rig.txt").string(),
+                                    "--preview", (d / "previews").string()};
+  if (!weights.empty()) rig_args.insert(rig_args.end(), {"--weights", weights});
+  if (!joint_limit.empty()) rig_args.insert(rig_args.end(), {"--joint-limit", joint_limit});
+  rc = run(run_rig, with_quiet(rig_args));
   if (rc != 0) return rc;
 
   // 2. A reference video: the sample's authored clip, skinned with the artist's rig and rendered

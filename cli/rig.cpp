@@ -42,6 +42,8 @@ const char* kUsage =
     "  --weights DIR          directory holding a skeleton and a skinning checkpoint\n"
     "  --weights-skeleton F   SkeletonGPT checkpoint (.pth or safetensors)\n"
     "  --weights-skin F       skinning checkpoint (.pth or safetensors)\n"
+    "  --joint-limit fallback|error  neural: a skeleton over the skinning model's joint slots (70):\n"
+    "                         bone heat with a warning (default), or exit 2\n"
     "  --seed N               neural: point sampling seed (default 0)\n"
     "  --points N             neural: input cloud size (default 8192)\n"
     "  --resolution N         neural: watertight shell grid (default 128)\n"
@@ -90,6 +92,9 @@ int run_rig(int argc, char** argv) {
         weights_skel = p.value();
       } else if (p.is("--weights-skin")) {
         weights_skin = p.value();
+      } else if (p.is("--joint-limit")) {
+        nskin.joint_limit = p.choice({"fallback", "error"}) == "error" ? rig::JointLimitPolicy::Error
+                                                                       : rig::JointLimitPolicy::Fallback;
       } else if (!geometric_option(p, sk_opts) && !neural_option(p, nsk.num_points, nsk.resolution, precision) &&
                  !preview_option(p, preview)) {
         p.unknown();
@@ -125,6 +130,8 @@ int run_rig(int argc, char** argv) {
   rig::SkinWeights weights;
   rig::BoneHeatReport report;
   double t_skel = 0, t_skin = 0;
+  std::string skin_method = "bone_heat", skin_reason = "the geometric rigger";
+  std::vector<std::string> limit_warnings;  // shown on stderr in every mode
   if (method == "neural") {
     if (!weights_dir.empty()) {
       CheckpointPaths found = find_checkpoints(weights_dir, "rig");
@@ -134,14 +141,22 @@ int run_rig(int argc, char** argv) {
     {
       SkeletonModel sm = load_skeleton_model(weights_skel, "rig", precision);
       for (const std::string& w : sm.warnings) report.warnings.push_back(w);
-      nsk.progress = [&](const std::string& stage, float f) { progress.update("skeleton: " + stage, f); };
+      DecodeMeter meter(progress, "skeleton: decoding",
+                        sm.model->config().decoder.joint_token_layout() ? "joints" : "bones");
+      nsk.progress = [&](const std::string& stage, float f) { meter.stage("skeleton: " + stage, stage, f); };
+      nsk.decode_progress = [&](const rig::DecodeProgress& d) { meter.on_token(d); };
       skeleton = rig::generate_skeleton(mesh, *sm.model, nsk);
     }  // the skeleton model's memory goes before the skinning model's
     t_skel = secs();
     SkinModel km = load_skin_model(weights_skin, "rig", precision);
     for (const std::string& w : km.warnings) report.warnings.push_back(w);
     nskin.progress = [&](const std::string& stage, float f) { progress.update("skinning: " + stage, f); };
-    weights = rig::predict_skin(mesh, skeleton, *km.model, nskin);
+    rig::SkinPrediction sp = rig::predict_skin_full(mesh, skeleton, *km.model, nskin);
+    weights = std::move(sp.weights);
+    skin_method = sp.method;
+    skin_reason = sp.reason;
+    if (sp.method != "network" && !sp.warnings.empty()) limit_warnings.push_back(sp.warnings.front());
+    report.warnings.insert(report.warnings.end(), sp.warnings.begin(), sp.warnings.end());
     t_skin = secs();
   } else {
     sk_opts.progress = [&](float f) { progress.update("skeleton", f); };
@@ -175,17 +190,20 @@ int run_rig(int argc, char** argv) {
     std::string pv;
     for (const std::string& f : previews) pv += (pv.empty() ? "\"" : ",\"") + json_escape(f) + "\"";
     std::printf("{\"input\":\"%s\",\"output\":\"%s\",\"method\":\"%s\",\"precision\":\"%s\",\"vertices\":%lld,\"triangles\":%lld,"
-                "\"joints\":%d,\"warnings\":%zu,\"previews\":[%s],\"seconds\":{\"read\":%.3f,\"skeleton\":%.3f,\"skinning\":%.3f,"
+                "\"joints\":%d,\"skin_method\":\"%s\",\"skin_method_reason\":\"%s\",\"warnings\":%zu,\"previews\":[%s],\"seconds\":{\"read\":%.3f,\"skeleton\":%.3f,\"skinning\":%.3f,"
                 "\"total\":%.3f}}\n",
                 json_escape(input).c_str(), json_escape(output).c_str(), method.c_str(), nn::precision_name(precision),
                 (long long)mesh.num_vertices(), (long long)mesh.num_triangles(), skeleton.num_joints(),
-                report.warnings.size(), pv.c_str(), t_read, t_skel - t_read, t_skin - t_skel, t_total);
+                skin_method.c_str(), json_escape(skin_reason).c_str(), report.warnings.size(), pv.c_str(), t_read, t_skel - t_read, t_skin - t_skel, t_total);
   } else {
     std::printf("%s: %lld vertices, %lld triangles -> %d joints (%s), wrote %s in %.2f s\n", input.c_str(),
                 (long long)mesh.num_vertices(), (long long)mesh.num_triangles(), skeleton.num_joints(),
                 method.c_str(), output.c_str(), t_total);
+    std::printf("skinning: %s (%s)\n", skin_method.c_str(), skin_reason.c_str());
     for (const std::string& w : report.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
   }
+  if (json)
+    for (const std::string& w : limit_warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
   return 0;
 }
 

@@ -103,7 +103,9 @@ int run_skeleton(int argc, char** argv) {
 
   rig::SkeletonResult r;
   if (neural) {
-    opts.progress = [&](const std::string& stage, float f) { progress.update(stage, f); };
+    DecodeMeter meter(progress, "decoding", m.model->config().decoder.joint_token_layout() ? "joints" : "bones");
+    opts.progress = [&](const std::string& stage, float f) { meter.stage(stage, stage, f); };
+    opts.decode_progress = [&](const rig::DecodeProgress& d) { meter.on_token(d); };
     r = rig::generate_skeleton_full(mesh, *m.model, opts);
   } else {
     geo.progress = [&](float f) { progress.update("skeleton", f); };

@@ -7,6 +7,7 @@
 #include <string>
 
 #include "cli/commands.h"
+#include "cli/json_writer.h"
 #include "cli/neural_models.h"
 #include "cli/options.h"
 #include "cli/previews.h"
@@ -36,6 +37,8 @@ const char* kUsage =
     "  -o, --output FILE      GLB to write (required; never one of the inputs)\n"
     "  --rig-txt FILE         also write the rig with its skin lines as RigNet txt\n"
     "  --no-post-filter       skip the 1-ring smoothing of the weights\n"
+    "  --joint-limit fallback|error  a skeleton over the model's joint slots (70): bone heat with a\n"
+    "                         warning (default), or exit 2\n"
     "  --seed N               shell sampling (default 0)\n"
     "  --points N             query points (default 8192)\n"
     "  --resolution N         watertight shell grid (default 128)\n"
@@ -80,6 +83,9 @@ int run_skin(int argc, char** argv) {
         rig_txt = p.value();
       } else if (p.is("--no-post-filter")) {
         opts.post_filter = false;
+      } else if (p.is("--joint-limit")) {
+        opts.joint_limit = p.choice({"fallback", "error"}) == "error" ? rig::JointLimitPolicy::Error
+                                                                      : rig::JointLimitPolicy::Fallback;
       } else if (!neural_option(p, opts.num_points, opts.resolution, precision) && !preview_option(p, preview)) {
         p.unknown();
       }
@@ -110,9 +116,15 @@ int run_skin(int argc, char** argv) {
   double t_load = secs();
 
   rig::SkinWeights w;
+  // Which skinning ran and why, for both reports.
+  std::string skin_method = "bone_heat", skin_reason = "no skinning checkpoint given";
   if (neural) {
     opts.progress = [&](const std::string& stage, float f) { progress.update(stage, f); };
-    w = rig::predict_skin(mesh, skeleton, *m.model, opts);
+    rig::SkinPrediction sp = rig::predict_skin_full(mesh, skeleton, *m.model, opts);
+    w = std::move(sp.weights);
+    skin_method = sp.method;
+    skin_reason = sp.reason;
+    m.warnings.insert(m.warnings.end(), sp.warnings.begin(), sp.warnings.end());
   } else {
     progress.update("bone heat", 0);
     rig::BoneHeatReport report;
@@ -140,13 +152,19 @@ int run_skin(int argc, char** argv) {
   progress.done();
   double t_total = secs();
   if (json) {
+    std::vector<std::string> warnings;
+    for (const std::string& x : m.warnings) warnings.push_back(json_quoted(x));
     std::printf("{\"input\":\"%s\",\"output\":\"%s\",\"method\":\"%s\",\"precision\":\"%s\",\"variant\":\"%s\",\"vertices\":%lld,"
-                "\"joints\":%d,\"seconds\":{\"load\":%.3f,\"skinning\":%.3f,\"total\":%.3f}}\n",
+                "\"joints\":%d,\"skin_method\":\"%s\",\"skin_method_reason\":\"%s\",\"warnings\":%s,"
+                "\"seconds\":{\"load\":%.3f,\"skinning\":%.3f,\"total\":%.3f}}\n",
                 json_string(input).c_str(), json_string(output).c_str(), neural ? "neural" : "geometric",
-                nn::precision_name(precision), m.variant.c_str(), (long long)mesh.num_vertices(), skeleton.num_joints(), t_load, t_skin - t_load, t_total);
+                nn::precision_name(precision), m.variant.c_str(), (long long)mesh.num_vertices(), skeleton.num_joints(),
+                skin_method.c_str(), json_string(skin_reason).c_str(), json_array(warnings).c_str(), t_load,
+                t_skin - t_load, t_total);
   } else {
     std::printf("%s: %lld vertices, %d joints (%s), wrote %s in %.2f s\n", input.c_str(),
                 (long long)mesh.num_vertices(), skeleton.num_joints(), m.variant.c_str(), output.c_str(), t_total);
+    std::printf("skinning: %s (%s)\n", skin_method.c_str(), skin_reason.c_str());
   }
   return 0;
 }

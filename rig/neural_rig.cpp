@@ -69,6 +69,7 @@ SkeletonResult generate_skeleton_full(const Mesh& mesh, const nn::SkeletonGPT& m
   dec.on_token = [&](const DecodeProgress& p) {
     // Decoding usually stops at <eos> long before the budget; the fraction is an upper bound.
     report(o.progress, "decoding", float(p.step) / float(std::max<int64_t>(1, p.max_steps ? p.max_steps : budget)));
+    if (o.decode_progress) o.decode_progress(p);
   };
   SkeletonResult r;
   r.decode = decode_skeleton_tokens(model.decoder, prefix, dec);
@@ -95,13 +96,17 @@ Skeleton generate_skeleton(const Mesh& mesh, const nn::SkeletonGPT& model, const
   return generate_skeleton_full(mesh, model, options).skeleton;
 }
 
+std::string joint_limit_message(int64_t joints, int64_t slots) {
+  return str("skeleton joints: got ", joints, ", expected at most ", slots, " (the skinning model's joint slots)");
+}
+
 SkinWeights predict_skin(const Mesh& mesh, const Skeleton& skeleton, const nn::SkinningModel& model,
                          const SkinOptions& o) {
   const char* kW = "predict_skin";
   validate(skeleton, kW);
   const int64_t slots = model.config().net.max_joints;
-  PUP_CHECK(skeleton.num_joints() <= slots, kW, "skeleton joints: got ", skeleton.num_joints(),
-            ", expected at most ", slots, " (the skinning model's joint slots); simplify the skeleton");
+  PUP_CHECK(skeleton.num_joints() <= slots, kW, joint_limit_message(skeleton.num_joints(), slots),
+            "; simplify the skeleton, or use bone heat (--joint-limit fallback)");
   PUP_CHECK(skeleton.num_joints() >= 1, kW, "skeleton joints: got 0, expected at least 1");
 
   PreprocessOptions pre;
@@ -140,6 +145,35 @@ SkinWeights predict_skin(const Mesh& mesh, const Skeleton& skeleton, const nn::S
             "weights: got ", r.weights.num_vertices, " x ", r.weights.num_joints, ", expected ",
             mesh.num_vertices(), " x ", skeleton.num_joints());
   return r.weights;
+}
+
+SkinPrediction predict_skin_full(const Mesh& mesh, const Skeleton& skeleton, const nn::SkinningModel& model,
+                                 const SkinOptions& o) {
+  const char* kW = "predict_skin";
+  validate(skeleton, kW);
+  SkinPrediction r;
+  r.joints = skeleton.num_joints();
+  r.slots = model.config().net.max_joints;
+  if (r.joints <= r.slots) {
+    r.weights = predict_skin(mesh, skeleton, model, o);
+    r.method = "network";
+    r.reason = str(r.joints, " joints fit the skinning model's ", r.slots, " joint slots");
+    return r;
+  }
+  PUP_CHECK(o.joint_limit != JointLimitPolicy::Error, kW, joint_limit_message(r.joints, r.slots),
+            " (joint limit policy: error)");
+  // Splitting the skeleton into overlapping sub-skeletons of <= slots joints would keep the
+  // network, but no asset at hand has more than 70 joints to show it beats bone heat, which
+  // handles any joint count on its own.
+  r.method = "bone_heat";
+  r.reason = str(r.joints, " joints exceed the skinning model's ", r.slots, " joint slots: bone heat instead");
+  r.warnings.push_back(joint_limit_message(r.joints, r.slots) + "; skinned by bone heat instead of the network");
+  report(o.progress, "bone heat", 0);
+  BoneHeatReport rep;
+  r.weights = bone_heat(mesh, skeleton, o.bone_heat, &rep);
+  report(o.progress, "bone heat", 1);
+  r.warnings.insert(r.warnings.end(), rep.warnings.begin(), rep.warnings.end());
+  return r;
 }
 
 }  // namespace pup::rig
