@@ -19,6 +19,10 @@ using detail::report;
 
 namespace {
 
+pup::rig::JointLimitPolicy joint_limit_policy(JointLimit l) {
+  return l == JointLimit::Error ? pup::rig::JointLimitPolicy::Error : pup::rig::JointLimitPolicy::Fallback;
+}
+
 void log_all(const LogFn& log, const std::vector<std::string>& messages) {
   if (!log) return;
   for (const std::string& m : messages) log(LogLevel::Warning, m);
@@ -116,8 +120,12 @@ Result<Rig> rig_neural(const Mesh& mesh, const NeuralRigOptions& options) {
     ko.num_points = options.points;
     ko.resolution = options.resolution;
     ko.progress = [&](const std::string&, float f) { report(options.progress, "skinning", f); };
+    ko.joint_limit = joint_limit_policy(options.joint_limit);
     report(options.progress, "skinning", 0);
-    rig.weights = pup::rig::predict_skin(mesh, rig.skeleton, *k.model, ko);
+    pup::rig::SkinPrediction sp = pup::rig::predict_skin_full(mesh, rig.skeleton, *k.model, ko);
+    log_all(options.log, sp.warnings);
+    rig.warnings.insert(rig.warnings.end(), sp.warnings.begin(), sp.warnings.end());
+    rig.weights = std::move(sp.weights);
     report(options.progress, "skinning", 1);
     return Status();
   });
@@ -160,8 +168,11 @@ Result<SkinWeights> skin_neural(const Mesh& mesh, const Skeleton& skeleton, cons
     ko.resolution = options.resolution;
     // Called from serial code between the model's stages, where cancelling is safe.
     ko.progress = [&](const std::string&, float f) { report(options.progress, "skinning", f); };
+    ko.joint_limit = joint_limit_policy(options.joint_limit);
     report(options.progress, "skinning", 0);
-    w = pup::rig::predict_skin(mesh, skeleton, *k.model, ko);
+    pup::rig::SkinPrediction sp = pup::rig::predict_skin_full(mesh, skeleton, *k.model, ko);
+    log_all(options.log, sp.warnings);
+    w = std::move(sp.weights);
     report(options.progress, "skinning", 1);
     return Status();
   });

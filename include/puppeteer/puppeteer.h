@@ -116,6 +116,10 @@ struct RigOptions {
 // The neural rigger: Puppeteer's skeleton generator and skinning network, from checkpoints
 // (.pth or safetensors: the official files or `puppeteer convert` output). Each model is loaded
 // for the call and released before the next one, so peak memory is the larger of the two.
+// The skinning models have 70 joint slots. A larger skeleton is skinned by bone heat with a
+// warning (Fallback; the reference silently skips it) or refused as InvalidInput (Error).
+enum class JointLimit { Fallback, Error };
+
 struct NeuralRigOptions {
   std::string skeleton_weights, skin_weights;  // required
   std::string precision = "f32";  // f32 | bf16 | int8: storage of the large weight matrices
@@ -126,9 +130,11 @@ struct NeuralRigOptions {
   size_t memory_budget = 0;       // bytes, 0 = unlimited
   ProgressFn progress;
   LogFn log;
+  JointLimit joint_limit = JointLimit::Fallback;  // a generated skeleton over the skinning slots
 };
 
-// The skinning network alone, for a skeleton the caller gives (at most the model's joint slots).
+// The skinning network alone, for a skeleton the caller gives (over the model's joint slots:
+// see joint_limit).
 struct NeuralSkinOptions {
   std::string skin_weights;       // required: the skinning checkpoint (.pth or safetensors)
   std::string precision = "f32";  // f32 | bf16 | int8
@@ -139,6 +145,7 @@ struct NeuralSkinOptions {
   size_t memory_budget = 0;       // bytes, 0 = unlimited
   ProgressFn progress;            // stage "skinning"
   LogFn log;
+  JointLimit joint_limit = JointLimit::Fallback;
 };
 
 // An 8-bit RGBA image, row-major, row 0 at the top: rgba.size() == width * height * 4. Alpha that

@@ -535,6 +535,52 @@ TEST_CASE("cli.api: skin_neural equals predict_skin on the caller's skeleton") {
   CHECK(puppeteer::skin_neural(crow(), s, o).status().code() == puppeteer::StatusCode::InvalidInput);
 }
 
+TEST_CASE("cli.api: skin_neural over the model's joint slots falls back to bone heat or refuses") {
+  REQUIRE_SHARED_OR_SKIP("fixtures/skinning_tiny/weights.safetensors");
+  // A chain of 75 joints along the crow's bounding-box diagonal: more than the model's 70 slots.
+  const puppeteer::Mesh m = crow();
+  pup::rig::Vec3 lo = m.positions[0], hi = m.positions[0];
+  for (const auto& p : m.positions)
+    for (int k = 0; k < 3; ++k) {
+      lo[size_t(k)] = std::min(lo[size_t(k)], p[size_t(k)]);
+      hi[size_t(k)] = std::max(hi[size_t(k)], p[size_t(k)]);
+    }
+  puppeteer::Skeleton s;
+  for (int32_t j = 0; j < 75; ++j) {
+    const float t = (float(j) + 0.5f) / 75.0f;
+    s.joints.push_back({lo[0] + t * (hi[0] - lo[0]), lo[1] + t * (hi[1] - lo[1]), lo[2] + t * (hi[2] - lo[2])});
+    s.names.push_back("j" + std::to_string(j));
+    s.parents.push_back(j - 1);
+  }
+  puppeteer::NeuralSkinOptions o;
+  o.skin_weights = pup::test::shared_dir() + "/fixtures/skinning_tiny/weights.safetensors";
+  o.points = 512;
+  o.resolution = 48;
+  std::vector<std::string> warnings;
+  o.log = [&](puppeteer::LogLevel level, const std::string& msg) {
+    if (level == puppeteer::LogLevel::Warning) warnings.push_back(msg);
+  };
+  auto w = puppeteer::skin_neural(m, s, o);
+  INFO(w.status().message());
+  REQUIRE(w.ok());
+  CHECK(w->num_joints == 75);
+  CHECK(w->num_vertices == m.num_vertices());
+  bool named = false;
+  for (const auto& msg : warnings) named = named || (msg.find("got 75") != std::string::npos && msg.find("bone heat") != std::string::npos);
+  CHECK(named);
+  double worst = 0;
+  for (int64_t v = 0; v < w->num_vertices; ++v) {
+    double sum = 0;
+    for (int32_t j = 0; j < 75; ++j) sum += w->at(v, j);
+    worst = std::max(worst, std::abs(sum - 1.0));
+  }
+  CHECK(worst < 1e-4);
+  o.joint_limit = puppeteer::JointLimit::Error;
+  auto e = puppeteer::skin_neural(m, s, o);
+  CHECK(e.status().code() == puppeteer::StatusCode::InvalidInput);
+  CHECK(e.status().message().find("75") != std::string::npos);
+}
+
 TEST_CASE("cli.api: a memory budget refuses what cannot fit and changes nothing when it can") {
   puppeteer::RigOptions o;
   o.memory_budget = size_t(1) << 20;
