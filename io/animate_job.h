@@ -45,12 +45,6 @@ AnimationRig animation_rig(const rig::Mesh& mesh, const rig::Skeleton& skeleton,
 // materials when its vertices and triangles are the case's (may be null).
 AnimationRig animation_rig_from_case(const ClipCase& c, const rig::Mesh* glb_mesh);
 
-// In-memory frames (any channel count, all one size) and optional masks (one per frame, same size)
-// turned into working-size tensors exactly as read_frames does with files; `names` (optional, one
-// per frame) go into errors and VideoFrames::files.
-VideoFrames frames_from_images(const std::vector<Image>& frames, const std::vector<Image>& masks,
-                               const FrameOptions& opts, const std::vector<std::string>& names = {});
-
 // A per-pixel field [H, W, C] at the source frames' size resampled (bilinear, zero outside) to the
 // working square the frames were padded and resized to, values multiplied by `value_scale`.
 Tensor to_working_size(const Tensor& field, const VideoFrames& vf, int64_t S, double value_scale);

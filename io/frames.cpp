@@ -60,31 +60,25 @@ void store_mask(const Image& full, int s, float* dst) {
   for (size_t i = 0; i < size_t(s) * size_t(s); ++i) dst[i] = small.pixels[i] >= 128 ? 1.f : 0.f;
 }
 
-}  // namespace
-
-VideoFrames read_frames(const std::string& dir, const FrameOptions& opts) {
-  PUP_CHECK(opts.size >= 0 && opts.size <= kMaxSize, kWhere, "size: got ", opts.size, ", expected 0 (native) or 1..", kMaxSize);
-  PUP_CHECK(opts.max_frames >= 1, kWhere, "max_frames: got ", opts.max_frames, ", expected >= 1");
-  PUP_CHECK(opts.white_threshold >= 0 && opts.white_threshold < 1, kWhere, "white_threshold: got ",
+void check_options(const FrameOptions& opts, const char* where) {
+  PUP_CHECK(opts.size >= 0 && opts.size <= kMaxSize, where, "size: got ", opts.size, ", expected 0 (native) or 1..", kMaxSize);
+  PUP_CHECK(opts.max_frames >= 1, where, "max_frames: got ", opts.max_frames, ", expected >= 1");
+  PUP_CHECK(opts.white_threshold >= 0 && opts.white_threshold < 1, where, "white_threshold: got ",
             opts.white_threshold, ", expected in [0, 1)");
-  VideoFrames v;
-  v.files = list_images(dir, "frames folder");
-  const int64_t T = int64_t(v.files.size());
-  PUP_CHECK(T > 0, kWhere, "frames folder '", dir, "' holds no PNG or JPEG images");
-  PUP_CHECK(T <= opts.max_frames, kWhere, "frames folder '", dir, "': got ", T, " frames, expected at most ",
-            opts.max_frames, " (raise max_frames or subsample the video)");
-  std::vector<std::string> masks;
-  if (!opts.masks_dir.empty()) {
-    masks = list_images(opts.masks_dir, "masks folder");
-    PUP_CHECK(int64_t(masks.size()) == T, kWhere, "masks folder '", opts.masks_dir, "': got ", masks.size(),
-              " masks, expected one per frame (", T, ")");
-  }
+}
 
-  Image first = read_image(v.files[0]);
+// Where the pixels come from is the only difference between files and memory: `frame(t)` gives
+// frame t and `mask(t)` its mask (called only when `has_masks`), each named for errors by
+// `v.files[t]` and `mask_name(t)`. One frame is held at a time.
+template <class FrameFn, class MaskFn, class MaskNameFn>
+VideoFrames build_frames(VideoFrames v, bool has_masks, FrameFn frame, MaskFn mask, MaskNameFn mask_name,
+                         const FrameOptions& opts, const char* where) {
+  const int64_t T = int64_t(v.files.size());
+  Image first = frame(0);
   const int w = first.width, h = first.height;
   const int m = std::max(w, h);
   const int s = opts.size > 0 ? opts.size : m;
-  PUP_CHECK(s <= kMaxSize, kWhere, "'", v.files[0], "': working size ", s, " is over ", kMaxSize, "; pass a size");
+  PUP_CHECK(s <= kMaxSize, where, "'", v.files[0], "': working size ", s, " is over ", kMaxSize, "; pass a size");
   const int pad_x = (m - w) / 2, pad_y = (m - h) / 2;
   v.source_width = w;
   v.source_height = h;
@@ -97,16 +91,16 @@ VideoFrames read_frames(const std::string& dir, const FrameOptions& opts) {
   v.mask = zeros({T, s, s}, DType::F32);
   // Both automatic masks are built as we go; which one is used is known only at the end
   // (alpha wins when any frame has a pixel that is not opaque).
-  Tensor white_mask = masks.empty() ? zeros({T, s, s}, DType::F32) : Tensor();
-  Tensor alpha_mask = masks.empty() ? zeros({T, s, s}, DType::F32) : Tensor();
+  Tensor white_mask = has_masks ? Tensor() : zeros({T, s, s}, DType::F32);
+  Tensor alpha_mask = has_masks ? Tensor() : zeros({T, s, s}, DType::F32);
   bool alpha_used = false;
   bool white[256];
   for (int i = 0; i < 256; ++i) white[i] = double(i) / 255.0 > opts.white_threshold;
 
   for (int64_t t = 0; t < T; ++t) {
     const std::string& file = v.files[size_t(t)];
-    Image img = t == 0 ? std::move(first) : read_image(file);
-    PUP_CHECK(img.width == w && img.height == h, kWhere, "'", file, "' is ", img.width, "x", img.height,
+    Image img = t == 0 ? std::move(first) : frame(t);
+    PUP_CHECK(img.width == w && img.height == h, where, "'", file, "' is ", img.width, "x", img.height,
               ", expected ", w, "x", h, " like '", v.files[0], "' (every frame must have the same size)");
     const bool has_alpha = img.channels == 2 || img.channels == 4;
     img = convert_channels(img, has_alpha ? 4 : 3);
@@ -148,10 +142,9 @@ VideoFrames read_frames(const std::string& dir, const FrameOptions& opts) {
     float* rgb = v.rgb.data<float>() + size_t(t) * plane * 3;
     for (size_t i = 0; i < plane * 3; ++i) rgb[i] = float(small.pixels[i]) / 255.f;
 
-    if (!masks.empty()) {
-      const std::string& mf = masks[size_t(t)];
-      Image mk = read_image(mf);
-      PUP_CHECK(mk.width == w && mk.height == h, kWhere, "mask '", mf, "' is ", mk.width, "x", mk.height,
+    if (has_masks) {
+      Image mk = mask(t);
+      PUP_CHECK(mk.width == w && mk.height == h, where, "mask '", mask_name(t), "' is ", mk.width, "x", mk.height,
                 ", expected ", w, "x", h, " like its frame '", file, "'");
       mk = convert_channels(mk, 1);
       for (auto& px : mk.pixels) px = px >= 128 ? 255 : 0;
@@ -165,7 +158,7 @@ VideoFrames read_frames(const std::string& dir, const FrameOptions& opts) {
       store_mask(akey, s, alpha_mask.data<float>() + size_t(t) * plane);
     }
   }
-  if (!masks.empty()) {
+  if (has_masks) {
     v.mask_source = "masks";
   } else if (alpha_used) {
     v.mask = alpha_mask;
@@ -175,6 +168,63 @@ VideoFrames read_frames(const std::string& dir, const FrameOptions& opts) {
     v.mask_source = "white";
   }
   return v;
+}
+
+void check_image(const Image& img, const std::string& name, const char* where) {
+  PUP_CHECK(img.width > 0 && img.height > 0 && img.channels >= 1 && img.channels <= 4, where, "'", name,
+            "': got a ", img.width, "x", img.height, "x", img.channels, " image, expected a non-empty image with 1-4 channels");
+  PUP_CHECK(img.pixels.size() == size_t(img.width) * size_t(img.height) * size_t(img.channels), where, "'", name,
+            "': pixels: got ", img.pixels.size(), " bytes, expected ", size_t(img.width) * size_t(img.height) * size_t(img.channels));
+}
+
+}  // namespace
+
+VideoFrames read_frames(const std::string& dir, const FrameOptions& opts) {
+  check_options(opts, kWhere);
+  VideoFrames v;
+  v.files = list_images(dir, "frames folder");
+  const int64_t T = int64_t(v.files.size());
+  PUP_CHECK(T > 0, kWhere, "frames folder '", dir, "' holds no PNG or JPEG images");
+  PUP_CHECK(T <= opts.max_frames, kWhere, "frames folder '", dir, "': got ", T, " frames, expected at most ",
+            opts.max_frames, " (raise max_frames or subsample the video)");
+  std::vector<std::string> masks;
+  if (!opts.masks_dir.empty()) {
+    masks = list_images(opts.masks_dir, "masks folder");
+    PUP_CHECK(int64_t(masks.size()) == T, kWhere, "masks folder '", opts.masks_dir, "': got ", masks.size(),
+              " masks, expected one per frame (", T, ")");
+  }
+  std::vector<std::string> files = v.files;
+  return build_frames(
+      std::move(v), !masks.empty(), [&](int64_t t) { return read_image(files[size_t(t)]); },
+      [&](int64_t t) { return read_image(masks[size_t(t)]); }, [&](int64_t t) { return masks[size_t(t)]; }, opts,
+      kWhere);
+}
+
+VideoFrames frames_from_images(const std::vector<Image>& frames, const std::vector<Image>& masks,
+                               const FrameOptions& opts, const std::vector<std::string>& names) {
+  const char* where = "frames_from_images";
+  check_options(opts, where);
+  const int64_t T = int64_t(frames.size());
+  PUP_CHECK(T > 0, where, "frames: got 0, expected at least 1");
+  PUP_CHECK(T <= opts.max_frames, where, "frames: got ", T, ", expected at most ", opts.max_frames);
+  PUP_CHECK(masks.empty() || int64_t(masks.size()) == T, where, "masks: got ", masks.size(),
+            ", expected none or one per frame (", T, ")");
+  PUP_CHECK(names.empty() || int64_t(names.size()) == T, where, "names: got ", names.size(), ", expected ", T);
+  VideoFrames v;
+  for (int64_t t = 0; t < T; ++t) v.files.push_back(names.empty() ? str("frame ", t) : names[size_t(t)]);
+  std::vector<std::string> files = v.files;
+  auto mask_name = [&](int64_t t) { return str("mask of ", files[size_t(t)]); };
+  return build_frames(
+      std::move(v), !masks.empty(),
+      [&](int64_t t) {
+        check_image(frames[size_t(t)], files[size_t(t)], where);
+        return frames[size_t(t)];
+      },
+      [&](int64_t t) {
+        check_image(masks[size_t(t)], mask_name(t), where);
+        return masks[size_t(t)];
+      },
+      mask_name, opts, where);
 }
 
 }  // namespace pup::io

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "core/tensor.h"
+#include "io/image.h"
 
 namespace pup::io {
 
@@ -35,6 +36,12 @@ struct VideoFrames {
 // Throws pup::Error naming the folder or the file: no images, frames that change size, a mask
 // count that does not match, an unreadable file.
 VideoFrames read_frames(const std::string& dir, const FrameOptions& opts = {});
+
+// In-memory frames (any channel count, all one size) and optional masks (one per frame, same size)
+// turned into working-size tensors exactly as read_frames does with files; `names` (optional, one
+// per frame) go into errors and VideoFrames::files.
+VideoFrames frames_from_images(const std::vector<Image>& frames, const std::vector<Image>& masks,
+                               const FrameOptions& opts, const std::vector<std::string>& names = {});
 
 // NumPy .npy (format 1.0/2.0/3.0, little-endian f4/f8/i4/i8/u1/b1, C order) into a tensor of the
 // matching dtype (f4 -> F32, f8 -> F64, i4/i8 -> I64, u1/b1 -> U8 or the closest dtype we have).
