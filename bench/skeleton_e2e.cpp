@@ -26,6 +26,7 @@
 #include <memory>
 #include <string>
 
+#include "bench/e2e_util.h"
 #include "core/pup.h"
 #include "io/mesh_io.h"
 #include "nn/precision.h"
@@ -38,15 +39,12 @@
 namespace {
 
 using namespace pup;
+using pup::bench::asset_path;
+using pup::bench::maxrss_mb;
+using pup::bench::Timer;
 
 constexpr int64_t kTokens = 300;
 
-std::string asset_path() {
-  const char* e = std::getenv("PUP_BENCH_ASSET");
-  if (e && *e) return e;
-  const std::string rel = "../shared/assets/CesiumMan/CesiumMan.glb";
-  return std::filesystem::exists(rel) ? rel : "/work/shared/assets/CesiumMan/CesiumMan.glb";
-}
 
 // Magnitudes like a trained checkpoint's (uniform: drawing ~450M normals takes too long): matrices
 // +-sqrt(3)/sqrt(fan_in) * 0.5, norm scales near 1, biases and vectors small, tables O(1).
@@ -81,31 +79,6 @@ Full& full() {
   return *f;
 }
 
-double cpu_ms() {
-  timespec ts;
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-  return double(ts.tv_sec) * 1e3 + double(ts.tv_nsec) * 1e-6;
-}
-
-double maxrss_mb() {
-  rusage u{};
-  getrusage(RUSAGE_SELF, &u);
-  return double(u.ru_maxrss) / 1024.0;
-}
-
-// Wall and CPU milliseconds of one part into counters <name>_ms and <name>_cpu_ms.
-struct Timer {
-  benchmark::State& st;
-  template <class F>
-  auto operator()(const char* name, F&& f) {
-    auto t0 = std::chrono::steady_clock::now();
-    double c0 = cpu_ms();
-    auto r = f();
-    st.counters[std::string(name) + "_ms"] = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-    st.counters[std::string(name) + "_cpu_ms"] = cpu_ms() - c0;
-    return r;
-  }
-};
 
 rig::JointFrame joint_frame(const rig::Normalization& n) {
   rig::JointFrame f;

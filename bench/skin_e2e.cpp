@@ -25,6 +25,7 @@
 #include <numeric>
 #include <string>
 
+#include "bench/e2e_util.h"
 #include "core/pup.h"
 #include "io/gltf.h"
 #include "nn/precision.h"
@@ -36,13 +37,10 @@
 namespace {
 
 using namespace pup;
+using pup::bench::asset_path;
+using pup::bench::maxrss_mb;
+using pup::bench::Timer;
 
-std::string asset_path() {
-  const char* e = std::getenv("PUP_BENCH_ASSET");
-  if (e && *e) return e;
-  const std::string rel = "../shared/assets/CesiumMan/CesiumMan.glb";
-  return std::filesystem::exists(rel) ? rel : "/work/shared/assets/CesiumMan/CesiumMan.glb";
-}
 
 // Plausible magnitudes (uniform +-1/sqrt(fan_in)), norm scales 1, small biases; buffers (the
 // PointEmbed bases) keep their constructor values.
@@ -77,31 +75,6 @@ std::unique_ptr<nn::SkinningModel>& model(int depth) {
   return m;
 }
 
-double cpu_ms() {
-  timespec ts;
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-  return double(ts.tv_sec) * 1e3 + double(ts.tv_nsec) * 1e-6;
-}
-
-double maxrss_mb() {
-  rusage u{};
-  getrusage(RUSAGE_SELF, &u);
-  return double(u.ru_maxrss) / 1024.0;
-}
-
-struct Timer {
-  benchmark::State& st;
-  template <class F>
-  auto operator()(const char* name, F&& f) {
-    auto t0 = std::chrono::steady_clock::now();
-    double c0 = cpu_ms();
-    auto r = f();
-    st.counters[std::string(name) + "_ms"] =
-        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-    st.counters[std::string(name) + "_cpu_ms"] = cpu_ms() - c0;
-    return r;
-  }
-};
 
 rig::Skeleton skeleton_for(const io::GltfModel& g, int64_t slots) {
   if (g.has_skin() && g.skeleton.num_joints() <= slots) return g.skeleton;
