@@ -38,15 +38,19 @@ size_t estimate_rig_geometric(const Mesh& mesh, const RigOptions& o) {
   return to_size(double(estimate_skin_geometric(mesh, int32_t(J))) + cube(96));
 }
 
-size_t estimate_checkpoint(const std::string& path, const std::string& precision) {
+size_t estimate_checkpoint(const std::string& path, const std::string& precision, int points, bool skinning) {
   std::error_code ec;
   const auto bytes = std::filesystem::file_size(path, ec);
   if (ec) return 0;  // the loader reports the missing file
-  // Files hold f32 (the official checkpoints and `puppeteer convert` output). While loading, the
-  // file's pages are resident next to the tensors, whose large matrices are stored at the
-  // precision asked for (nearly all of the bytes).
-  const double f = precision == "bf16" ? 0.5 : precision == "int8" ? 0.3 : 1.0;
-  return to_size(double(bytes) * (1.0 + f));
+  // Files hold f32 (the official checkpoints and `puppeteer convert` output). Measured at full size
+  // (bench_memory): f32 tensors are the mapped file itself plus ~10 % (norms, copies), bf16/int8
+  // keep the packed copies and release the f32 pages, 0.6 / 0.4 of the file in all.
+  const double resident = precision == "bf16" ? 0.6 : precision == "int8" ? 0.4 : 1.1;
+  // The skinning forward's activations grow with the network's width, which the file size stands
+  // for: 1.8 GB beside 1.35 GB of f32 weights at 8192 points (PartField's planes, attention over
+  // every point). The skeleton model's are in neural_work.
+  const double acts = skinning ? 1.33 * (double(std::max(1, points)) / 8192.0) : 0.0;
+  return to_size(double(bytes) * (resident + acts));
 }
 
 namespace {
@@ -61,8 +65,8 @@ double neural_work(const Mesh& mesh, int points, int resolution) {
 }  // namespace
 
 size_t estimate_rig_neural(const Mesh& mesh, const NeuralRigOptions& o) {
-  const size_t skel = estimate_checkpoint(o.skeleton_weights, o.precision);
-  const size_t skin = estimate_checkpoint(o.skin_weights, o.precision);
+  const size_t skel = estimate_checkpoint(o.skeleton_weights, o.precision, o.points, false);
+  const size_t skin = estimate_checkpoint(o.skin_weights, o.precision, o.points, true);
   // The models are loaded one after the other: the larger one counts.
   return to_size(neural_work(mesh, o.points, o.resolution) + 8 * kMiB) + std::max(skel, skin);
 }
@@ -70,7 +74,7 @@ size_t estimate_rig_neural(const Mesh& mesh, const NeuralRigOptions& o) {
 size_t estimate_skin_neural(const Mesh& mesh, int32_t joints, const NeuralSkinOptions& o) {
   const double J = std::max(1, joints);
   return to_size(neural_work(mesh, o.points, o.resolution) + double(mesh.num_vertices()) * J * 8) +
-         estimate_checkpoint(o.skin_weights, o.precision);
+         estimate_checkpoint(o.skin_weights, o.precision, o.points, true);
 }
 
 size_t estimate_animate(const Mesh& mesh, int32_t joints, const Video& video, const AnimateOptions& o) {

@@ -17,8 +17,9 @@ namespace puppeteer::detail {
 
 size_t estimate_rig_geometric(const Mesh& mesh, const RigOptions& o);
 size_t estimate_skin_geometric(const Mesh& mesh, int32_t joints);
-// Checkpoint tensors as loaded at `precision` ("f32", "bf16", "int8"), from the file's size.
-size_t estimate_checkpoint(const std::string& path, const std::string& precision);
+// A checkpoint's resident weights as loaded at `precision` ("f32", "bf16", "int8"), from the file's
+// size; for the skinning model also its forward's width-dependent activations at `points`.
+size_t estimate_checkpoint(const std::string& path, const std::string& precision, int points, bool skinning);
 size_t estimate_rig_neural(const Mesh& mesh, const NeuralRigOptions& o);
 size_t estimate_skin_neural(const Mesh& mesh, int32_t joints, const NeuralSkinOptions& o);
 size_t estimate_animate(const Mesh& mesh, int32_t joints, const Video& video, const AnimateOptions& o);

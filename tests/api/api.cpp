@@ -722,3 +722,44 @@ TEST_CASE("cli.api: the up-front memory estimate is within 2x of the measured pe
     CHECK(double(e) >= 0.5 * double(p));
   }
 }
+
+TEST_CASE("cli.api: checkpoint estimates match the full-size peaks bench_memory measured") {
+  // Sparse files of the official sizes (f32 joint-token skeleton 1.96 GB, depth-1 skinning 1.35 GB)
+  // stand in for the checkpoints: only their size enters the estimate. Measured 2026-12-12 with
+  // bench_memory (load, encoder, prefill, 50 tokens; one skin forward at 8192 points x 70 slots):
+  // skeleton f32 2126 / bf16 1192 / int8 707 MB, skin f32 3178 / bf16 2594 MB.
+  const std::filesystem::path dir = std::filesystem::temp_directory_path() / "pup_api_estimate";
+  std::filesystem::create_directories(dir);
+  auto sparse = [&](const char* name, uint64_t bytes) {
+    const std::string p = (dir / name).string();
+    { std::ofstream(p, std::ios::binary | std::ios::trunc); }
+    std::filesystem::resize_file(p, bytes);
+    return p;
+  };
+  const std::string skel = sparse("skeleton.safetensors", 1960ull * 1000 * 1000);
+  const std::string skin = sparse("skin.safetensors", 1350ull * 1000 * 1000);
+  const double MB = 1e6;
+  // Neither too generous (a tight budget would refuse a job that fits) nor short by more than 15 %.
+  auto within = [&](double estimate, double measured) {
+    INFO("estimate " << estimate / MB << " MB, measured " << measured << " MB");
+    CHECK(estimate >= 0.85 * measured * MB);
+    CHECK(estimate <= 1.35 * measured * MB);
+  };
+  const puppeteer::Mesh m = crow();
+  puppeteer::NeuralRigOptions o;
+  o.skeleton_weights = skel;
+  o.skin_weights = sparse("tiny_skin.safetensors", 1000);
+  o.precision = "f32";
+  within(double(puppeteer::detail::estimate_rig_neural(m, o)), 2126);
+  o.precision = "bf16";
+  within(double(puppeteer::detail::estimate_rig_neural(m, o)), 1192);
+  o.precision = "int8";
+  within(double(puppeteer::detail::estimate_rig_neural(m, o)), 707);
+  puppeteer::NeuralSkinOptions k;
+  k.skin_weights = skin;
+  k.precision = "f32";
+  within(double(puppeteer::detail::estimate_skin_neural(m, 40, k)), 3178);
+  k.precision = "bf16";
+  within(double(puppeteer::detail::estimate_skin_neural(m, 40, k)), 2594);
+  std::filesystem::remove_all(dir);
+}
