@@ -28,6 +28,29 @@ void log_all(const LogFn& log, const std::vector<std::string>& messages) {
   for (const std::string& m : messages) log(LogLevel::Warning, m);
 }
 
+// The skinning network's stage of rig_neural and skin_neural: load, predict under the joint-limit
+// policy, log what the loader and the fallback warn about (also into `warnings` when given).
+// Callbacks run from serial code between the model's stages, where cancelling is safe.
+template <class Options>
+SkinWeights neural_skin(const Mesh& mesh, const Skeleton& skeleton, pup::nn::Precision precision,
+                        const Options& options, const char* where, std::vector<std::string>* warnings) {
+  pup::io::SkinModel k = pup::io::load_skin_model(options.skin_weights, where, precision);
+  log_all(options.log, k.warnings);
+  if (warnings) warnings->insert(warnings->end(), k.warnings.begin(), k.warnings.end());
+  pup::rig::SkinOptions ko;
+  ko.seed = options.seed;
+  ko.num_points = options.points;
+  ko.resolution = options.resolution;
+  ko.progress = [&](const std::string&, float f) { report(options.progress, "skinning", f); };
+  ko.joint_limit = joint_limit_policy(options.joint_limit);
+  report(options.progress, "skinning", 0);
+  pup::rig::SkinPrediction sp = pup::rig::predict_skin_full(mesh, skeleton, *k.model, ko);
+  report(options.progress, "skinning", 1);
+  log_all(options.log, sp.warnings);
+  if (warnings) warnings->insert(warnings->end(), sp.warnings.begin(), sp.warnings.end());
+  return std::move(sp.weights);
+}
+
 SkinWeights skin(const Mesh& mesh, const Skeleton& skeleton, int max_influences, const ProgressFn& progress,
                  const LogFn& log, std::vector<std::string>* warnings) {
   PUP_CHECK(max_influences >= 0, "puppeteer::skin", "max_influences: got ", max_influences, ", expected >= 0");
@@ -112,21 +135,7 @@ Result<Rig> rig_neural(const Mesh& mesh, const NeuralRigOptions& options) {
       rig.skeleton = pup::rig::generate_skeleton(mesh, *m.model, so);
     }
     if (options.log) options.log(LogLevel::Info, pup::str("skeleton: ", rig.skeleton.num_joints(), " joints"));
-    pup::io::SkinModel k = pup::io::load_skin_model(options.skin_weights, "puppeteer::rig_neural", precision);
-    log_all(options.log, k.warnings);
-    rig.warnings.insert(rig.warnings.end(), k.warnings.begin(), k.warnings.end());
-    pup::rig::SkinOptions ko;
-    ko.seed = options.seed;
-    ko.num_points = options.points;
-    ko.resolution = options.resolution;
-    ko.progress = [&](const std::string&, float f) { report(options.progress, "skinning", f); };
-    ko.joint_limit = joint_limit_policy(options.joint_limit);
-    report(options.progress, "skinning", 0);
-    pup::rig::SkinPrediction sp = pup::rig::predict_skin_full(mesh, rig.skeleton, *k.model, ko);
-    log_all(options.log, sp.warnings);
-    rig.warnings.insert(rig.warnings.end(), sp.warnings.begin(), sp.warnings.end());
-    rig.weights = std::move(sp.weights);
-    report(options.progress, "skinning", 1);
+    rig.weights = neural_skin(mesh, rig.skeleton, precision, options, "puppeteer::rig_neural", &rig.warnings);
     return Status();
   });
   if (!s.ok()) return s;
@@ -160,20 +169,7 @@ Result<SkinWeights> skin_neural(const Mesh& mesh, const Skeleton& skeleton, cons
     detail::check_budget("puppeteer::skin_neural", detail::estimate_skin_neural(mesh, skeleton.num_joints(), options),
                          options.memory_budget);
     detail::BudgetScope budget(options.memory_budget);
-    pup::io::SkinModel k = pup::io::load_skin_model(options.skin_weights, "puppeteer::skin_neural", precision);
-    log_all(options.log, k.warnings);
-    pup::rig::SkinOptions ko;
-    ko.seed = options.seed;
-    ko.num_points = options.points;
-    ko.resolution = options.resolution;
-    // Called from serial code between the model's stages, where cancelling is safe.
-    ko.progress = [&](const std::string&, float f) { report(options.progress, "skinning", f); };
-    ko.joint_limit = joint_limit_policy(options.joint_limit);
-    report(options.progress, "skinning", 0);
-    pup::rig::SkinPrediction sp = pup::rig::predict_skin_full(mesh, skeleton, *k.model, ko);
-    log_all(options.log, sp.warnings);
-    w = std::move(sp.weights);
-    report(options.progress, "skinning", 1);
+    w = neural_skin(mesh, skeleton, precision, options, "puppeteer::skin_neural", nullptr);
     return Status();
   });
   if (!s.ok()) return s;
